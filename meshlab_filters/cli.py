@@ -1,0 +1,124 @@
+"""The ``meshlab-filters`` command line.
+
+Thin: it parses arguments and calls the library. Errors the library raises on
+purpose are printed as one line (no traceback) and exit with status 2; ``-v``
+shows debug logging and tracebacks.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from pathlib import Path
+
+log = logging.getLogger("meshlab_filters")
+
+#: (subcommand, module with add_arguments/run, help) for stages that live in their own modules.
+STAGE_COMMANDS = (
+    ("synth", "meshlab_filters.synthetic.command", "generate a synthetic TVM sequence with exact ground truth"),
+    ("init-skeleton", "meshlab_filters.skeleton_command", "initialise a skeleton from one frame (geodesic bands)"),
+    ("track", "meshlab_filters.track_command", "segment and track every frame of a sequence"),
+    ("register", "meshlab_filters.register_command", "part-wise multi-temporal registration of a tracked sequence"),
+    ("report", "meshlab_filters.report_command", "write an HTML report with plots for a run"),
+)
+
+
+def _cmd_run_preset(args) -> int:
+    from .run_preset_on_sequence import run_preset_on_sequence
+
+    summary = run_preset_on_sequence(args.preset, args.frames_dir, args.out, force=args.force)
+    log.info("%s: %d frames done, %d already done, %d failed -> %s", args.preset, len(summary.done),
+             len(summary.skipped), len(summary.failed), Path(args.out) / "report.json")
+    return 0 if summary.ok else 1
+
+
+def _cmd_filters(args) -> int:
+    from . import registry
+
+    if args.name:
+        registry.print_filter_parameter_list(args.name)
+    else:
+        for spec in registry.filter_specs():
+            print(f"{spec.name}\n    {spec.display_name} [{spec.category}]")
+    return 0
+
+
+def _cmd_presets(args) -> int:
+    from .mlx import read_preset, shipped_preset_path, shipped_presets
+
+    for name in shipped_presets():
+        p = read_preset(name)
+        print(f"{name}  ({shipped_preset_path(name)})")
+        for s in p.steps:
+            print(f"    - {s.name}")
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from .demo import run_demo
+
+    run_demo(args.out, frames=args.frames, vertices=args.vertices)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="meshlab-filters", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging and tracebacks")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("run-preset", help="run an MLX preset on every frame of a folder")
+    p.add_argument("preset", metavar="PRESET", help="an .mlx file or a shipped preset name (cleanup, decimate, ...)")
+    p.add_argument("frames_dir", metavar="FRAMES_DIR", help="folder of mesh frames (never written to)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--force", action="store_true", help="redo frames already done")
+    p.set_defaults(func=_cmd_run_preset)
+
+    p = sub.add_parser("filters", help="list the custom filters, or the parameters of one")
+    p.add_argument("name", nargs="?", help="a filter name")
+    p.set_defaults(func=_cmd_filters)
+
+    p = sub.add_parser("presets", help="list the shipped MLX presets and their steps")
+    p.set_defaults(func=_cmd_presets)
+
+    p = sub.add_parser("demo", help="the main job on built-in synthetic data: generate, then run every stage")
+    p.add_argument("--out", default="meshlab_filters_demo", help="output folder (default: %(default)s)")
+    p.add_argument("--frames", type=int, default=20, help="number of frames (default: %(default)s)")
+    p.add_argument("--vertices", type=int, default=15000, help="vertices per frame (default: %(default)s)")
+    p.set_defaults(func=_cmd_demo)
+
+    for name, module, help_text in STAGE_COMMANDS:
+        try:
+            mod = importlib.import_module(module)
+        except ImportError as exc:
+            log.debug("subcommand %s unavailable: %s", name, exc)
+            continue
+        p = sub.add_parser(name, help=help_text)
+        mod.add_arguments(p)
+        p.set_defaults(func=mod.run)
+    return parser
+
+
+def main(argv=None) -> int:
+    from .errors import MeshlabFiltersError
+
+    argv = sys.argv[1:] if argv is None else argv
+    verbose = "-v" in argv or "--verbose" in argv
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, format="%(levelname)s: %(message)s")
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except MeshlabFiltersError as exc:
+        if verbose:
+            raise
+        print(f"meshlab-filters {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

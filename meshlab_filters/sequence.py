@@ -1,0 +1,296 @@
+"""Sequences of frames: listing, the output folder, ``report.json``, resuming and locking.
+
+A sequence is a folder of mesh files (any format pymeshlab reads), taken in
+natural order of file name (``f2.ply`` before ``f10.ply``). A run writes into
+an output folder laid out as in ``shared/contracts/README.md`` and never into
+the input folder. Every file is written atomically; ``report.json`` records
+each frame's status, timings and error, so a killed run resumes where it
+stopped and a frame that fails does not stop the others.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import fcntl
+import hashlib
+import json
+import logging
+import os
+import platform
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+from ._atomic import atomic_write_text, remove_stale_temporaries
+from .errors import MeshlabFiltersError
+
+log = logging.getLogger(__name__)
+
+#: Extensions taken as frames (formats pymeshlab reads; JSON is left out: skeletons live beside frames).
+FRAME_EXTENSIONS = (".ply", ".obj", ".off", ".stl", ".vmi", ".ptx", ".gltf", ".glb", ".3ds", ".dae", ".wrl",
+                    ".x3d", ".x3dv", ".ctm", ".e57", ".pts", ".apts", ".xyz", ".asc", ".tri", ".bre", ".gts", ".nxs", ".nxz")
+
+REPORT_NAME = "report.json"
+
+
+class SequenceError(MeshlabFiltersError):
+    """A sequence or an output folder cannot be used as asked."""
+
+
+class RunLockedError(SequenceError):
+    """Another run holds the output folder's lock."""
+
+
+def natural_key(name: str):
+    """Sort key: digit runs compare as numbers (``f2`` < ``f10``)."""
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
+
+
+def list_frames(folder) -> list[Path]:
+    """Mesh files of ``folder`` in natural order of name.
+
+    Raises
+    ------
+    SequenceError
+        The folder does not exist or holds no mesh file.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise SequenceError(f"{folder}: not a folder of frames")
+    frames = [p for p in folder.iterdir()
+              if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in FRAME_EXTENSIONS]
+    if not frames:
+        raise SequenceError(f"{folder}: no mesh files found (looked for {', '.join(FRAME_EXTENSIONS[:6])}, ...)")
+    return sorted(frames, key=lambda p: natural_key(p.name))
+
+
+def versions() -> dict:
+    """Versions of the software that matters for reproducing a run."""
+    import numpy
+    import scipy
+
+    from . import __version__
+
+    out = {"meshlab_filters": __version__, "python": platform.python_version(), "numpy": numpy.__version__,
+           "scipy": scipy.__version__}
+    try:
+        from importlib.metadata import version
+
+        out["pymeshlab"] = version("pymeshlab")
+        out["fast_simplification"] = version("fast-simplification")
+    except Exception:  # pragma: no cover - metadata missing
+        pass
+    return out
+
+
+def parameters_hash(parameters: dict) -> str:
+    return hashlib.sha256(json.dumps(parameters, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def _inside(child: Path, parent: Path) -> bool:
+    try:
+        child.relative_to(parent)
+        return True
+    except ValueError:
+        return False
+
+
+class OutputFolder:
+    """The output folder of a sequence run, with its ``report.json`` and lock.
+
+    Parameters
+    ----------
+    path : path
+        Output folder (created).
+    input_dir : path, optional
+        The input folder; refused as output, and so is any folder inside it.
+    command : str
+        Name of the stage (``"run-preset"``, ``"track"``, ...): each stage keeps
+        its own section of the report.
+    parameters : dict
+        The stage's parameters; a frame finished with other parameters is
+        redone.
+    lock : bool
+        Take the folder's lock (a second run on the same folder is refused).
+
+    Use it as a context manager to hold the lock for the run.
+    """
+
+    def __init__(self, path, *, input_dir=None, command: str, parameters: dict | None = None, lock: bool = True):
+        self.path = Path(path).resolve()
+        self.input_dir = Path(input_dir).resolve() if input_dir is not None else None
+        if self.input_dir is not None and _inside(self.path, self.input_dir):
+            raise SequenceError(f"output folder {self.path} is inside the input folder {self.input_dir}; "
+                                "the input folder is never written to: choose another --out")
+        self.command = command
+        self.parameters = dict(parameters or {})
+        self.parameters_hash = parameters_hash(self.parameters)
+        self._lock_wanted = lock
+        self._lock_fd = None
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SequenceError(f"cannot create output folder {self.path}: {exc.strerror or exc}") from None
+        if not os.access(self.path, os.W_OK):
+            raise SequenceError(f"output folder {self.path} is not writable")
+        self.report = self._load_report()
+
+    # -- lock -------------------------------------------------------------
+    def __enter__(self):
+        if self._lock_wanted:
+            self.acquire_lock()
+        removed = remove_stale_temporaries(self.path)
+        if removed:
+            log.info("removed %d half-written temporary files left by an interrupted run", removed)
+        return self
+
+    def __exit__(self, *exc):
+        self.release_lock()
+        return False
+
+    def acquire_lock(self) -> None:
+        fd = os.open(self.path / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            other = os.pread(fd, 64, 0).decode(errors="replace").strip()
+            os.close(fd)
+            raise RunLockedError(f"another run is using {self.path} (pid {other or '?'}); wait for it to finish") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        self._lock_fd = fd
+
+    def release_lock(self) -> None:
+        if self._lock_fd is not None:
+            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    # -- report -----------------------------------------------------------
+    def _load_report(self) -> dict:
+        p = self.path / REPORT_NAME
+        if p.exists():
+            try:
+                report = json.loads(p.read_text(encoding="utf-8"))
+                if isinstance(report, dict):
+                    report.setdefault("stages", {})
+                    return report
+            except (OSError, json.JSONDecodeError):
+                log.warning("%s is unreadable; starting a new report", p)
+        return {"format": "meshlab-filters-report", "version": 1, "stages": {}}
+
+    @property
+    def stage(self) -> dict:
+        st = self.report["stages"].setdefault(self.command, {"frames": {}})
+        return st
+
+    def save_report(self) -> None:
+        self.report["versions"] = versions()
+        self.report["updated"] = _now()
+        st = self.stage
+        st["parameters"] = self.parameters
+        if self.input_dir is not None:
+            st["input"] = str(self.input_dir)
+        frames = st["frames"].values()
+        st["summary"] = {"frames": len(st["frames"]), "done": sum(f.get("status") == "done" for f in frames),
+                         "failed": sum(f.get("status") == "failed" for f in frames)}
+        atomic_write_text(self.path / REPORT_NAME, json.dumps(self.report, indent=1, sort_keys=False, default=str) + "\n")
+
+    def frame_entry(self, stem: str) -> dict | None:
+        return self.stage["frames"].get(stem)
+
+    def is_done(self, stem: str, outputs: Iterable = ()) -> bool:
+        """Whether ``stem`` was finished by this stage with the same parameters and its outputs exist."""
+        e = self.frame_entry(stem)
+        if not e or e.get("status") != "done" or e.get("parameters_hash") != self.parameters_hash:
+            return False
+        return all((self.path / o).exists() for o in outputs)
+
+    def record(self, stem: str, status: str, **info) -> None:
+        """Record a frame's status (``"done"`` or ``"failed"``) and details; saves the report."""
+        e = {"status": status, "parameters_hash": self.parameters_hash, "finished": _now()}
+        e.update(info)
+        self.stage["frames"][stem] = e
+        self.save_report()
+
+    def subdir(self, name: str) -> Path:
+        d = self.path / name
+        d.mkdir(parents=True, exist_ok=True)
+        return d
+
+
+@dataclass
+class RunSummary:
+    """What a sequence run did."""
+
+    done: list = field(default_factory=list)
+    skipped: list = field(default_factory=list)
+    failed: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+    def __repr__(self) -> str:
+        return (f"<RunSummary {len(self.done)} done, {len(self.skipped)} already done, {len(self.failed)} failed, "
+                f"{self.seconds:.1f} s>")
+
+
+def unique_stems(frames: list[Path]) -> tuple[list[Path], dict]:
+    """Split frames into those with a unique stem and duplicates (``{file: reason}``)."""
+    seen, keep, dup = {}, [], {}
+    for f in frames:
+        if f.stem in seen:
+            dup[f.name] = f"same stem as {seen[f.stem].name}: outputs are named by stem, so only the first is used"
+        else:
+            seen[f.stem] = f
+            keep.append(f)
+    return keep, dup
+
+
+def run_frames(frames: list[Path], output: OutputFolder, process: Callable, *, outputs: Callable = lambda stem: (),
+               force: bool = False, desc: str = "frames", progress: bool | None = None) -> RunSummary:
+    """Run ``process(frame_path, stem) -> dict`` over frames, resumably.
+
+    Frames already done (same parameters, outputs present) are skipped unless
+    ``force``. A frame whose ``process`` raises is recorded as failed with its
+    error and the run goes on. ``outputs(stem)`` lists the files (relative to
+    the output folder) a finished frame must have.
+    """
+    from tqdm import tqdm
+
+    summary = RunSummary()
+    t0 = time.perf_counter()
+    frames, dups = unique_stems(list(frames))
+    for name, why in dups.items():
+        log.error("%s: %s", name, why)
+        summary.failed[name] = why
+        output.record(name, "failed", file=name, error=why)
+    bar = tqdm(frames, desc=desc, unit="frame", disable=(not progress) if progress is not None else None)
+    for frame in bar:
+        stem = frame.stem
+        if not force and output.is_done(stem, outputs(stem)):
+            summary.skipped.append(stem)
+            continue
+        t = time.perf_counter()
+        try:
+            info = process(frame, stem) or {}
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:  # one bad frame must not stop the others
+            msg = f"{type(exc).__name__}: {exc}" if not isinstance(exc, MeshlabFiltersError) else str(exc)
+            log.error("%s failed: %s", frame.name, msg)
+            log.debug("traceback", exc_info=True)
+            summary.failed[stem] = msg
+            output.record(stem, "failed", file=frame.name, error=msg, seconds=round(time.perf_counter() - t, 4))
+            continue
+        output.record(stem, "done", file=frame.name, seconds=round(time.perf_counter() - t, 4), **info)
+        summary.done.append(stem)
+    summary.seconds = time.perf_counter() - t0
+    return summary

@@ -1,0 +1,1 @@
+"""MeshLab filter-script presets shipped with meshlab_filters (installed as ``meshlab_filters.presets``)."""

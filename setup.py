@@ -1,0 +1,36 @@
+from pathlib import Path
+
+from setuptools import find_packages, setup
+
+here = Path(__file__).parent
+setup(
+    name="meshlab_filters",
+    version="0.1.0",
+    description="Structure and motion from Time-Varying Meshes: skeleton-based segmentation, "
+                "markerless tracking and part registration as custom pymeshlab filters",
+    long_description=(here / "README.md").read_text(encoding="utf-8") if (here / "README.md").exists() else "",
+    long_description_content_type="text/markdown",
+    license="GPL-3.0-or-later",
+    python_requires=">=3.11",
+    # the presets live in the top-level mlx_presets/ folder and are installed
+    # as the package ``meshlab_filters.presets`` (found with importlib.resources)
+    packages=find_packages(include=["meshlab_filters", "meshlab_filters.*"]) + ["meshlab_filters.presets"],
+    package_dir={"meshlab_filters.presets": "mlx_presets"},
+    package_data={"meshlab_filters.presets": ["*.mlx"]},
+    install_requires=[
+        "pymeshlab==2025.7.post1",
+        "numpy>=1.24",
+        "scipy>=1.10",
+        "networkx>=3.0",
+        "fast-simplification>=0.1.7",
+        "defusedxml>=0.7",
+        "tqdm>=4.60",
+        "scikit-image>=0.21",
+        "matplotlib>=3.7",
+    ],
+    extras_require={
+        "test": ["pytest>=7", "hypothesis>=6"],
+        "makehuman": ["anny"],
+    },
+    entry_points={"console_scripts": ["meshlab-filters=meshlab_filters.cli:main"]},
+)

@@ -1,0 +1,42 @@
+"""Shared fixtures: small frames made by the package itself (no downloads)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def make_frame(seed: int, *, subdiv: int = 4, floater: bool = True, duplicate: bool = True):
+    """A noisy coloured blob (+ a tiny floating piece and duplicated faces) as MeshData."""
+    import pymeshlab
+
+    from meshlab_filters.mesh_data import MeshData
+
+    rng = np.random.default_rng(seed)
+    ms = pymeshlab.MeshSet()
+    ms.create_sphere(subdiv=subdiv)
+    m = ms.current_mesh()
+    v, f = m.vertex_matrix(), m.face_matrix().astype(np.int64)
+    v = v * (1.0 + 0.15 * np.sin(3 * v[:, [1]] + seed)) + rng.normal(0, 0.003, v.shape)
+    if floater:
+        ms2 = pymeshlab.MeshSet()
+        ms2.create_sphere(subdiv=1)
+        fv = ms2.current_mesh().vertex_matrix() * 0.01 + np.array([1.6, 0, 0])
+        ff = ms2.current_mesh().face_matrix().astype(np.int64) + len(v)
+        v, f = np.vstack([v, fv]), np.vstack([f, ff])
+    if duplicate:
+        f = np.vstack([f, f[:25]])
+    colors = np.hstack([rng.random((len(v), 3)), np.ones((len(v), 1))])
+    return MeshData(v, f, vertex_colors=colors, name=f"frame{seed}")
+
+
+@pytest.fixture(scope="session")
+def frames_dir(tmp_path_factory):
+    """A read-only folder of 20 frames, named so that natural order matters (f2 before f10)."""
+    from meshlab_filters import adapter
+
+    d = tmp_path_factory.mktemp("frames")
+    for i in range(1, 21):
+        adapter.save_mesh(d / f"f{i}.ply", make_frame(i, subdiv=3))
+    d.chmod(0o555)
+    yield d
+    d.chmod(0o755)
