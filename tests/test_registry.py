@@ -109,3 +109,13 @@ def test_write_vertex_results_lands_where_meshlab_users_look():
     # nothing of this is recorded as a filter, and no temporary layer stays
     assert registry.builtin_script_length(ms) == 0
     assert ms.mesh_number() == 1
+
+
+def test_readme_filter_table_is_up_to_date():
+    from pathlib import Path
+
+    from meshlab_filters.docs_tables import update_readme_text
+
+    readme = Path(__file__).resolve().parent.parent / "README.md"
+    text = readme.read_text(encoding="utf-8")
+    assert update_readme_text(text) == text, "run: python scripts/update_readme.py"
