@@ -21,6 +21,8 @@ STAGE_COMMANDS = (
     ("track", "meshlab_filters.track_command", "segment and track every frame of a sequence"),
     ("register", "meshlab_filters.register_command", "part-wise multi-temporal registration of a tracked sequence"),
     ("report", "meshlab_filters.report_command", "write an HTML report with plots for a run"),
+    ("export-bvh", "meshlab_filters.export_bvh_command", "export the tracked motion as BVH"),
+    ("export-mlp", "meshlab_filters.export_mlp_command", "write MeshLab project files (and previews) for a run"),
 )
 
 
