@@ -29,7 +29,7 @@ setup(
         "matplotlib>=3.7",
     ],
     extras_require={
-        "test": ["pytest>=7", "hypothesis>=6"],
+        "test": ["pytest>=7", "hypothesis>=6", "bvh>=0.3", "playwright>=1.40"],
         "makehuman": ["anny"],
     },
     entry_points={"console_scripts": ["meshlab-filters=meshlab_filters.cli:main"]},

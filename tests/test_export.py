@@ -163,3 +163,40 @@ def test_report_with_ground_truth(gt_run):
 def test_report_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 2
     assert "is this the output folder of a 'track' run?" in capsys.readouterr().err
+
+
+def _chromium():
+    import shutil as _sh
+
+    return _sh.which("chromium") or _sh.which("chromium-browser")
+
+
+def test_report_page_loads_in_a_real_headless_browser_and_shows_every_figure(gt_run, tmp_path):
+    """Chromium (Debian's package) opens the report: no errors, every figure decoded and drawn."""
+    browser_path = _chromium()
+    if browser_path is None:
+        pytest.skip("Chromium is not installed (Debian package 'chromium'; .ci/run installs it)")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright (test extra) is not installed")
+    seq, run = gt_run
+    out = tmp_path / "report"
+    assert main(["report", str(run), "--gt", str(seq / "gt"), "--output", str(out)]) == 0
+    errors = []
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=browser_path, args=[
+            "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+            "--disable-sync", "--no-first-run", "--disable-quic"])
+        try:
+            page = browser.new_page(viewport={"width": 1200, "height": 900})
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("requestfailed", lambda r: errors.append(f"request failed: {r.url}"))
+            page.goto((out / "index.html").as_uri())
+            page.wait_for_load_state("load")
+            images = page.evaluate("Array.from(document.images).map(i => ({alt: i.alt, ok: i.complete && i.naturalWidth > 0,"
+                                   " w: i.getBoundingClientRect().width}))")
+            page.screenshot(path=str(tmp_path / "report.png"), full_page=True)
+        finally:
+            browser.close()
+    assert not errors, errors
+    assert len(images) == 7
+    assert all(i["ok"] and i["w"] > 100 for i in images), images
