@@ -28,13 +28,12 @@ def quiet_stdout():
     """Silence C-level stdout and stderr (pymeshlab reports every filter-script read there)."""
     import sys
 
-    fds = []
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
-            fds.append(stream.fileno())
         except (AttributeError, OSError, ValueError):
             pass
+    fds = [1, 2]  # the C-level descriptors, whatever Python's streams are (pytest replaces those)
     _c_flush()
     saved = [os.dup(fd) for fd in fds]
     with open(os.devnull, "w") as devnull:

@@ -12,7 +12,13 @@ import logging
 import time
 from pathlib import Path
 
+from .errors import MeshlabFiltersError
+
 log = logging.getLogger(__name__)
+
+
+class DemoError(MeshlabFiltersError):
+    """A stage of the demo failed (its own messages say why)."""
 
 
 def _available(module: str) -> bool:
@@ -35,7 +41,7 @@ def run_demo(out, *, frames: int = 20, vertices: int = 15000, motion: str = "tur
     synth_dir, run_dir = out / "synthetic", out / "run"
     t0 = time.perf_counter()
     if not _available("meshlab_filters.synthetic.command"):
-        raise RuntimeError("the synthetic data generator is not installed; the demo needs it")
+        raise DemoError("the synthetic data generator is not installed; the demo needs it")
     _stage(cli, ["synth", "--motion", motion, "--frames", str(frames), "--vertices", str(vertices),
                  "--seed", str(seed), "--out", str(synth_dir)])
     frames_dir = synth_dir / "frames"
@@ -57,4 +63,4 @@ def _stage(cli, argv) -> None:
     log.info("== meshlab-filters %s", " ".join(argv))
     code = cli(argv)
     if code not in (0, None):
-        raise RuntimeError(f"stage 'meshlab-filters {' '.join(argv)}' exited with status {code}")
+        raise DemoError(f"stage 'meshlab-filters {' '.join(argv)}' exited with status {code}")

@@ -280,7 +280,7 @@ def _check_param_value(p: PresetParam, step: PresetStep, src: str) -> None:
 # ---------------------------------------------------------------------------
 # writing
 def _quote(value: str) -> str:
-    return '"' + str(value).replace("&", "&amp;").replace("<", "&lt;").replace('"', "&quot;").replace("\n", "&#10;") + '"'
+    return '"' + str(value).replace("&", "&amp;").replace("<", "&lt;").replace('"', "&quot;").replace("\n", "&#10;").replace("\t", "&#9;").replace("\r", "&#13;") + '"'
 
 
 def preset_to_text(preset: Preset) -> str:
