@@ -29,8 +29,9 @@ setup(
         "matplotlib>=3.7",
     ],
     extras_require={
-        "test": ["pytest>=7", "hypothesis>=6", "bvh>=0.3", "playwright>=1.40"],
+        "test": ["pytest>=7", "hypothesis>=6", "bvh>=0.3", "playwright>=1.40", "dask[distributed]>=2024.1"],
         "makehuman": ["anny"],
+        "dask": ["dask[distributed]>=2024.1"],
     },
     entry_points={"console_scripts": ["meshlab-filters=meshlab_filters.cli:main"]},
 )

@@ -23,6 +23,7 @@ STAGE_COMMANDS = (
     ("report", "meshlab_filters.report_command", "write an HTML report with plots for a run"),
     ("export-bvh", "meshlab_filters.export_bvh_command", "export the tracked motion as BVH"),
     ("export-mlp", "meshlab_filters.export_mlp_command", "write MeshLab project files (and previews) for a run"),
+    ("batch", "meshlab_filters.batch_command", "track many sequences in parallel (process pool or Dask cluster)"),
 )
 
 

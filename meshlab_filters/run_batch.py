@@ -1,0 +1,179 @@
+"""Many sequences at once: a local process pool, or a Dask distributed cluster.
+
+``meshlab-filters batch SEQUENCES_DIR --out OUT`` finds every sequence under
+``SEQUENCES_DIR`` (a sub-folder holding frames, or holding a ``frames/``
+folder as synthetic sequences do), and runs ``track`` (then ``register``) on
+each, writing ``OUT/<sequence>/``. A sequence folder may hold its own first-frame
+skeleton as ``init_skeleton.json`` (passed to ``track --skeleton``); without
+one, tracking starts from automatic initialisation. Sequences are independent, so they run in
+parallel: ``--workers N`` local processes, or every worker of a Dask cluster
+when ``--scheduler tcp://host:port`` is given. Each sequence runs exactly the
+code of the single-sequence commands, so it is resumable the same way, and a
+sequence that fails is recorded in ``OUT/batch_report.json`` while the others
+go on.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ._atomic import atomic_write_text
+from .errors import MeshlabFiltersError
+from .sequence import FRAME_EXTENSIONS, natural_key
+
+log = logging.getLogger(__name__)
+
+
+class BatchError(MeshlabFiltersError):
+    """A batch cannot start (no sequences, bad scheduler address, ...)."""
+
+
+def _has_frames(folder: Path) -> bool:
+    return any(p.is_file() and p.suffix.lower() in FRAME_EXTENSIONS and not p.name.startswith(".") for p in folder.iterdir())
+
+
+def find_sequences(root) -> dict:
+    """``{name: frames folder}`` for every sequence under ``root``, in natural order."""
+    root = Path(root)
+    if not root.is_dir():
+        raise BatchError(f"{root}: not a folder of sequences")
+    found = {}
+    for sub in sorted((p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")), key=lambda p: natural_key(p.name)):
+        if (sub / "frames").is_dir() and _has_frames(sub / "frames"):
+            found[sub.name] = sub / "frames"
+        elif _has_frames(sub):
+            found[sub.name] = sub
+    if not found:
+        raise BatchError(f"{root}: no sequences found (expected sub-folders holding mesh frames, or a frames/ folder)")
+    return found
+
+
+def process_sequence(name: str, frames_dir: str, out_dir: str, *, track_args: tuple = (), register: bool = True,
+                     window: int = 2, features: float = 20.0) -> dict:
+    """Track (and register) one sequence with the single-sequence commands; never raises."""
+    import logging as _logging
+
+    from .cli import main
+
+    _logging.basicConfig(level=_logging.INFO, format=f"%(levelname)s [{name}]: %(message)s")
+    t0 = time.perf_counter()
+    result = {"sequence": name, "frames_dir": str(frames_dir), "out": str(out_dir)}
+    try:
+        code = main(["track", str(frames_dir), "--out", str(out_dir), *track_args])
+        result["track_exit"] = code
+        if register and code in (0, 1):
+            result["register_exit"] = main(["register", str(out_dir), "--window", str(window), "--features", str(features)])
+        ok = code == 0 and result.get("register_exit", 0) == 0
+        result["status"] = "done" if ok else ("partial" if code == 1 else "failed")
+    except BaseException as exc:  # a worker must report, not die
+        result["status"] = "failed"
+        result["error"] = f"{type(exc).__name__}: {exc}"
+    result["seconds"] = round(time.perf_counter() - t0, 3)
+    try:
+        rep = json.loads((Path(out_dir) / "report.json").read_text())
+        result["frames"] = rep.get("stages", {}).get("track", {}).get("summary", {})
+    except (OSError, json.JSONDecodeError):
+        pass
+    return result
+
+
+@dataclass
+class BatchSummary:
+    """What a batch did, per sequence."""
+
+    results: dict = field(default_factory=dict)
+    seconds: float = 0.0
+    backend: str = "processes"
+
+    @property
+    def ok(self) -> bool:
+        return all(r.get("status") == "done" for r in self.results.values())
+
+    def __repr__(self) -> str:
+        n = len(self.results)
+        done = sum(r.get("status") == "done" for r in self.results.values())
+        return f"<BatchSummary {done}/{n} sequences done, {self.seconds:.1f} s on {self.backend}>"
+
+
+def run_batch(sequences_dir, out_dir, *, workers: int = 1, scheduler: str | None = None, track_args: tuple = (),
+              register: bool = True, window: int = 2, features: float = 20.0, progress: bool | None = None,
+              connect_timeout: float = 30.0) -> BatchSummary:
+    """Run every sequence of ``sequences_dir``; write ``out_dir/<name>/`` and ``out_dir/batch_report.json``.
+
+    Parameters
+    ----------
+    workers : int
+        Local worker processes (ignored with ``scheduler``).
+    scheduler : str, optional
+        Address of a Dask distributed scheduler (``tcp://host:port``); the
+        sequences then run on its workers, which must see the same paths.
+    connect_timeout : float
+        Seconds to wait for the scheduler.
+    """
+    from tqdm import tqdm
+
+    seqs = find_sequences(sequences_dir)
+    out = Path(out_dir).resolve()
+    src = Path(sequences_dir).resolve()
+    if out == src or src in out.parents:
+        raise BatchError(f"output folder {out} is inside the input folder {src}; choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    kw = dict(track_args=tuple(track_args), register=register, window=window, features=features)
+    jobs = {name: (name, str(frames), str(out / name)) for name, frames in seqs.items()}
+    per_seq_args = {}
+    for name, frames in seqs.items():
+        init = next((p for p in (frames / "init_skeleton.json", frames.parent / "init_skeleton.json") if p.is_file()), None)
+        per_seq_args[name] = ("--skeleton", str(init)) if init is not None and "--skeleton" not in track_args else ()
+    summary = BatchSummary(backend="dask" if scheduler else f"{workers} processes")
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(jobs), desc="sequences", unit="seq", disable=(not progress) if progress is not None else None)
+
+    def done(res):
+        summary.results[res["sequence"]] = res
+        bar.update(1)
+        log.info("%s: %s in %.1f s", res["sequence"], res["status"], res["seconds"])
+        _write_batch_report(out, summary, src)
+
+    if scheduler:
+        try:
+            from distributed import Client, as_completed
+        except ImportError:
+            raise BatchError("--scheduler needs Dask distributed: pip install 'meshlab_filters[dask]'") from None
+        try:
+            client = Client(scheduler, timeout=connect_timeout)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise BatchError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        try:
+            futures = [client.submit(process_sequence, *args, pure=False, **_kw(kw, per_seq_args[n])) for n, args in jobs.items()]
+            for fut in as_completed(futures):
+                done(fut.result())
+        finally:
+            client.close()
+    elif workers <= 1:
+        for n, args in jobs.items():
+            done(process_sequence(*args, **_kw(kw, per_seq_args[n])))
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed as cf_completed
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(process_sequence, *args, **_kw(kw, per_seq_args[n])) for n, args in jobs.items()]
+            for fut in cf_completed(futures):
+                done(fut.result())
+    bar.close()
+    summary.seconds = time.perf_counter() - t0
+    _write_batch_report(out, summary, src)
+    return summary
+
+
+def _kw(kw: dict, extra: tuple) -> dict:
+    return {**kw, "track_args": tuple(kw["track_args"]) + tuple(extra)}
+
+
+def _write_batch_report(out: Path, summary: BatchSummary, src: Path) -> None:
+    data = {"format": "meshlab-filters-batch-report", "version": 1, "sequences_dir": str(src), "backend": summary.backend,
+            "seconds": round(summary.seconds, 3), "sequences": summary.results}
+    atomic_write_text(out / "batch_report.json", json.dumps(data, indent=1) + "\n")
