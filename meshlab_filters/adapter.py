@@ -328,3 +328,18 @@ def save_mesh(path, data: MeshData, *, binary: bool = True) -> None:
         kw = dict(binary=binary, save_vertex_color=data.vertex_colors is not None,
                   save_vertex_quality=data.vertex_quality is not None)
     save_current_mesh_atomic(ms, path, **kw)
+
+
+def load_raw_arrays(path) -> tuple:
+    """``(vertices, faces, vertex_colors or None)`` of a mesh file, unvalidated (NaN kept).
+
+    For :func:`meshlab_filters.check_frame.check_frame`, which decides what a
+    broken frame needs. Raises :class:`InvalidMeshError` for a missing, empty
+    or unreadable file.
+    """
+    ms = load_meshset(path)
+    m = ms.current_mesh()
+    v = m.vertex_matrix()
+    f = m.face_matrix().astype(np.int64) if m.face_number() else np.zeros((0, 3), np.int64)
+    c = m.vertex_color_matrix() if m.has_vertex_color() else None
+    return v, f, c
