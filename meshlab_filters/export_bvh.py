@@ -26,12 +26,11 @@ from __future__ import annotations
 import io
 import logging
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from ._atomic import atomic_write_text
-from .body_model import BONES, JOINT_INDEX, JOINT_NAMES
+from .body_model import BONES, JOINT_NAMES
 from .errors import InvalidSkeletonError
 from .skeleton import Skeleton
 

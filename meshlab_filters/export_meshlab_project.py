@@ -19,37 +19,12 @@ import logging
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-import numpy as np
-
 from ._atomic import atomic_write_text
-from .body_model import BONE_PART_IDS, JOINT_NAMES, part_color_table
 from .errors import MeshlabFiltersError
 from .sequence import natural_key
-from .skeleton import Skeleton, read_skeleton
+from .skeleton import read_skeleton, write_skeleton_ply
 
 log = logging.getLogger(__name__)
-
-
-def skeleton_ply_text(skeleton: Skeleton) -> str:
-    """ASCII PLY of a skeleton: 20 joint vertices, 19 bone edges coloured by part."""
-    v, e = skeleton.as_edge_mesh()
-    colors = part_color_table()[np.array(BONE_PART_IDS)]
-    out = io.StringIO()
-    out.write("ply\nformat ascii 1.0\ncomment meshlab_filters skeleton: joints "
-              + " ".join(JOINT_NAMES) + "\n")
-    out.write(f"element vertex {len(v)}\nproperty double x\nproperty double y\nproperty double z\n")
-    out.write(f"element edge {len(e)}\nproperty int vertex1\nproperty int vertex2\n"
-              "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
-    for p in v:
-        out.write(" ".join(repr(float(x)) for x in p) + "\n")
-    for (a, b), c in zip(e, colors):
-        out.write(f"{a} {b} {c[0]} {c[1]} {c[2]}\n")
-    return out.getvalue()
-
-
-def write_skeleton_ply(path, skeleton: Skeleton) -> None:
-    """Write the skeleton as a PLY edge mesh, atomically."""
-    atomic_write_text(path, skeleton_ply_text(skeleton))
 
 
 _IDENTITY = "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1 "

@@ -33,7 +33,6 @@ import io
 import logging
 import math
 import os
-import re
 import tempfile
 from dataclasses import dataclass, field
 from importlib import resources

@@ -296,3 +296,24 @@ def write_skeleton(path, skeleton: Skeleton) -> None:
 def skeleton_distance(a: Skeleton, b: Skeleton) -> np.ndarray:
     """Per-joint Euclidean distance ``(20,)`` between two skeletons."""
     return np.linalg.norm(a.joints - b.joints, axis=1)
+
+
+def write_skeleton_ply(path, skeleton: Skeleton) -> None:
+    """Write ``skeleton`` as a PLY edge mesh (joints as vertices, bones as edges), atomically.
+
+    Vertices are in :data:`~meshlab_filters.body_model.JOINT_NAMES` order; each
+    edge ``(parent, child)`` carries its part's colour
+    (:data:`~meshlab_filters.body_model.PART_COLORS`). MeshLab opens the file
+    and draws the bones over the mesh.
+    """
+    from .body_model import PART_COLORS
+
+    lines = ["ply", "format ascii 1.0", "comment tvm-skeleton joints and bones",
+             f"element vertex {N_JOINTS}", "property double x", "property double y", "property double z",
+             f"element edge {len(BONES)}", "property int vertex1", "property int vertex2",
+             "property uchar red", "property uchar green", "property uchar blue", "end_header"]
+    lines += [" ".join(repr(float(x)) for x in p) for p in skeleton.joints]
+    for (part, a, b), (i, k) in zip(BONES, BONE_JOINT_INDICES):
+        r, g, bl = PART_COLORS[PART_IDS[part] - 1]
+        lines.append(f"{i} {k} {r} {g} {bl}")
+    atomic_write_text(path, "\n".join(lines) + "\n")

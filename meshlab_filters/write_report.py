@@ -35,7 +35,7 @@ from ._atomic import atomic_write_bytes, atomic_write_text
 from .body_model import JOINT_NAMES, PART_COLORS, PART_IDS, PART_NAMES
 from .errors import MeshlabFiltersError
 from .sequence import natural_key
-from .skeleton import Skeleton, read_skeleton
+from .skeleton import read_skeleton
 
 log = logging.getLogger(__name__)
 
