@@ -1,0 +1,23 @@
+"""Synthetic Time-Varying-Mesh sequences with exact ground truth.
+
+Demo data, test fixtures and benchmark set: a rigged body (procedural, or the
+MakeHuman base mesh with the ``[makehuman]`` extra) is posed by a named
+motion, reconstructed like a multi-view studio (visual hull of K camera
+silhouettes, marching cubes, smoothing, decimation, noise) and written with
+per-vertex part labels, joints, part rotations and markers.
+
+Use :func:`generate_frame` for one frame in memory and
+:func:`generate_sequence` to write a sequence folder (see ``docs/SYNTHETIC.md``).
+This subpackage never imports pymeshlab, except :func:`generate_sequence`,
+which writes PLY files through :mod:`meshlab_filters.adapter`.
+"""
+from __future__ import annotations
+
+from .generate_sequence import (BODIES, PHANTOM_DISTANCE, SyntheticFrame, frame_stem, generate_frame,  # noqa: F401
+                                generate_sequence, get_body, up_rotation)
+from .motions import MOTIONS, motion_pose, pose_from_angles  # noqa: F401
+from .pose_and_skin import Pose, RiggedBody, forward_kinematics, skin_vertices  # noqa: F401
+
+__all__ = ["generate_frame", "generate_sequence", "SyntheticFrame", "MOTIONS", "BODIES", "PHANTOM_DISTANCE",
+           "get_body", "frame_stem", "up_rotation", "motion_pose", "pose_from_angles", "Pose", "RiggedBody",
+           "forward_kinematics", "skin_vertices"]
