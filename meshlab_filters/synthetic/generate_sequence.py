@@ -370,7 +370,7 @@ def generate_sequence(out_dir, *, motion: str = "turn360", frames: int = 40, bod
         records[stem] = fr.record()
         meta["frames"] = [records[k] for k in sorted(records)]
         atomic_write_text(meta_path, json.dumps(meta, indent=1) + "\n")
-        log.info("%r", fr)
+        log.debug("%r", fr)
     meta["frames"] = [records[k] for k in sorted(records)]
     atomic_write_text(meta_path, json.dumps(meta, indent=1) + "\n")
     return out

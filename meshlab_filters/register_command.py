@@ -1,0 +1,78 @@
+"""``meshlab-filters register OUT --window t --features 20``: rotations of the parts of a tracked sequence.
+
+Runs :func:`meshlab_filters.register_parts_over_time.register_tracked_folder`
+on a tracked output folder and writes ``markers`` and ``rotations`` into every
+``skeletons/<stem>.json``. Resumable: frames already registered with the same
+parameters are skipped unless ``--force``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+
+log = logging.getLogger(__name__)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def _percentile(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a percentage in (0, 100], got {text!r}") from None
+    if not 0 < v <= 100:
+        raise argparse.ArgumentTypeError(f"expected a percentage in (0, 100], got {v:g}")
+    return v
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Declare the options of ``meshlab-filters register``."""
+    from .registration import ERRORS, UPDATES
+
+    parser.add_argument("out", metavar="OUT", help="tracked output folder (skeletons/ and meshes/ of a sequence run)")
+    parser.add_argument("--window", "-t", type=_positive_int, default=2,
+                        help="frames on each side registered with each frame, t of eq. 6.4 (default: %(default)s; "
+                             "t = 1 accumulates the small bias of each step, see docs/benchmarks/registration.md)")
+    parser.add_argument("--features", type=_percentile, default=20.0,
+                        help="percentage of lowest-curvature vertices used as ICP source (default: %(default)s)")
+    parser.add_argument("--error", choices=ERRORS, default="normal_weighted",
+                        help="ICP error: eq. 6.3 (default), eq. 6.2 or point to plane")
+    parser.add_argument("--update", choices=UPDATES, default=None,
+                        help="ICP rigid step: linearised point-to-plane (default) or SVD (Besl-McKay; default of point_to_point)")
+    parser.add_argument("--max-iterations", type=_positive_int, default=50,
+                        help="maximum ICP updates per registration (default: %(default)s)")
+    parser.add_argument("--parts", default="", help="comma-separated part names (default: every part present)")
+    parser.add_argument("--keep-skeleton-joints", action="store_true",
+                        help="take each part's two joint markers from the tracked skeleton; registration decides only "
+                             "the rotation about the bone (default: all three markers from eq. 6.4, as the thesis)")
+    parser.add_argument("--normal-smoothing", type=int, default=20,
+                        help="smooth normals over the 1-ring this many times before eq. 6.1 "
+                             "(default: %(default)s; 0 = eq. 6.1 as published)")
+    parser.add_argument("--force", action="store_true", help="recompute and rewrite frames already registered")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+
+
+def run(args) -> int:
+    """Run the command; return the exit status (0 on success)."""
+    from .registration import ICPCriteria
+    from .register_parts_over_time import register_tracked_folder
+
+    parts = [p.strip() for p in args.parts.split(",") if p.strip()] or None
+    summary = register_tracked_folder(args.out, window=args.window, percentile=args.features, force=args.force,
+                                      error=args.error, criteria=ICPCriteria(max_iterations=args.max_iterations),
+                                      update=args.update, parts=parts, keep_skeleton_joints=args.keep_skeleton_joints,
+                                      normal_smoothing=args.normal_smoothing)
+    log.info("register: %d frames, %d written, %d skipped (%.2f s)", summary["frames"], summary["written"],
+             summary["skipped"], summary["seconds"])
+    sys.stdout.write(json.dumps(summary) + "\n")
+    return 0

@@ -1,0 +1,534 @@
+"""Part-wise, multi-temporal registration of a tracked sequence (thesis section 6.3).
+
+Segmentation gives each body part's bone but not its rotation about that
+bone. Here every part of frame ``n`` is registered (normal-weighted ICP on its
+curvature features, :mod:`meshlab_filters.registration`) to the same part in
+frames ``n+1 ... n+t``; each registration also serves, inverted, as the
+registration of frame ``n+k`` to frame ``n``. Three markers are tracked per
+part: the two joints of its main bone and a *virtual marker* fixed at frame 1.
+The position of each marker in frame ``n`` is the weighted average of eq. 6.4
+of its positions carried over from frames ``n-t ... n+t``::
+
+    J_n = sum_{k=-t+1}^{t-1} J_{n+k} / 2^(|k|+1)  +  (J_{n-t} + J_{n+t}) / (2t)    (eq. 6.4)
+
+with ``J_{n+k}`` mapped into frame ``n`` by the registration between the two
+frames and the weights normalised over the frames that exist. The markers of
+frame 1 are fixed; the positions of all other frames are the fixed point of
+eq. 6.4 (the ``k = 0`` term being the current estimate), which is the solution
+of a sparse linear system, solved directly rather than by sweeping. With
+``t = 1`` this is the chain of consecutive registrations; larger windows add
+the longer links that make a bad registration with the immediate neighbour
+matter less. Each part's rotation relative to frame 1 is then the rotation of
+the best rigid fit of its three frame-1 markers onto its three frame-``n``
+markers.
+
+This module does not import pymeshlab; :func:`register_tracked_folder` reads
+and writes a tracked output folder (``meshes/<stem>.ply`` with vertex quality
+= part id, ``skeletons/<stem>.json``) through :mod:`meshlab_filters.adapter`,
+imported when it is called.
+
+References
+----------
+.. [1] N. S. Lee, "Structural and Temporal Analysis for Time-Varying-Meshes",
+   Master's thesis, University of Tokyo, 2008, sections 6.1-6.3 (eq. 6.4) and
+   chapter 7.
+.. [2] P. J. Besl and N. D. McKay, "A method for registration of 3-D shapes",
+   IEEE TPAMI 14(2), 1992.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .body_model import MAIN_BONE, PART_IDS, PART_NAMES
+from .curvature_features import compute_vertex_normals, matched_feature_thresholds, surface_curvature_feature
+from .errors import FilterParameterError, InvalidMeshError, InvalidSkeletonError
+from .registration import ICPCriteria, register_icp, rigid_fit, rotation_angle_degrees
+from .skeleton import Skeleton
+from .validation import validate_per_vertex, validate_vertices
+
+log = logging.getLogger(__name__)
+
+__all__ = ["temporal_weights", "TemporalRegistration", "register_parts_over_time", "register_tracked_folder",
+           "default_virtual_marker", "REGISTRATION_KEY"]
+
+#: Key of the skeleton JSON where the parameters of the registration are recorded.
+REGISTRATION_KEY = "registration"
+#: Normal-smoothing iterations before eq. 6.1 in the sequence registration (0 = as published).
+DEFAULT_NORMAL_SMOOTHING = 20
+#: Parts with fewer vertices in a frame are not registered in that frame.
+MIN_PART_VERTICES = 10
+
+
+def temporal_weights(window: int) -> dict[int, float]:
+    """Weights of eq. 6.4 for offsets ``k = -t ... t`` (not normalised).
+
+    ``1 / 2^(|k|+1)`` for ``|k| < t`` and ``1 / (2t)`` at ``|k| = t``.
+    """
+    t = _check_window(window)
+    w = {k: 1.0 / 2 ** (abs(k) + 1) for k in range(-t + 1, t)}
+    w[-t] = w[t] = 1.0 / (2 * t)
+    return w
+
+
+def _check_window(window) -> int:
+    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
+        raise FilterParameterError(f"window: expected an integer >= 1 (frames on each side), got {window!r}")
+    return int(window)
+
+
+def default_virtual_marker(skeleton: Skeleton, part: str) -> np.ndarray:
+    """The virtual marker of ``part`` at frame 1 when none is given.
+
+    The thesis defines it "arbitrarily at frame 1". Here: the midpoint of the
+    part's main bone, offset perpendicular to the bone by half the bone length,
+    towards the coordinate axis least aligned with the bone (deterministic).
+    """
+    a, b = (skeleton[j] for j in MAIN_BONE[part])
+    d = b - a
+    length = float(np.linalg.norm(d))
+    d = d / length
+    e = np.eye(3)[int(np.argmin(np.abs(d)))]
+    u = e - (e @ d) * d
+    u /= np.linalg.norm(u)
+    return (a + b) / 2.0 + 0.5 * length * u
+
+
+@dataclass(eq=False)
+class TemporalRegistration:
+    """Per-frame markers and rotations of the registered parts.
+
+    Attributes
+    ----------
+    markers : list of dict of str to (3, 3) ndarray
+        Per frame, ``part -> rows (joint 1, joint 2, virtual marker)``.
+    rotations : list of dict of str to (3, 3) ndarray
+        Per frame, ``part -> rotation relative to frame 1``.
+    window : int
+    percentile : float
+    pair_results : dict
+        ``(part, n, m) -> RegistrationResult`` of the registration of frame
+        ``n`` onto frame ``m`` (``m > n``).
+    rejected_links : list of (part, n, m)
+        Registrations left out of eq. 6.4 (see ``max_link_disagreement``).
+    """
+
+    markers: list
+    rotations: list
+    window: int
+    percentile: float
+    pair_results: dict = field(default_factory=dict)
+    rejected_links: list = field(default_factory=list)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.rotations)
+
+    @property
+    def parts(self) -> list[str]:
+        return sorted({p for r in self.rotations for p in r}, key=PART_NAMES.index)
+
+    def virtual_markers(self, frame: int) -> dict[str, np.ndarray]:
+        """``part -> virtual marker (3,)`` of a frame (the contract's ``markers``)."""
+        return {p: m[2].copy() for p, m in self.markers[frame].items()}
+
+    def __repr__(self) -> str:
+        res = list(self.pair_results.values())
+        conv = sum(r.converged for r in res)
+        it = np.mean([r.n_iterations for r in res]) if res else 0.0
+        return (f"<TemporalRegistration {self.n_frames} frames, {len(self.parts)} parts, window t={self.window}, "
+                f"features {self.percentile:g}%, {len(res)} registrations ({conv} converged, "
+                f"{it:.1f} iterations on average, {len(self.rejected_links)} rejected)>")
+
+
+def _bone_alignment(d_from, d_to) -> np.ndarray:
+    """Smallest rotation taking direction ``d_from`` onto ``d_to``."""
+    a = d_from / np.linalg.norm(d_from)
+    b = d_to / np.linalg.norm(d_to)
+    v = np.cross(a, b)
+    c = float(a @ b)
+    s = float(np.linalg.norm(v))
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        e = np.eye(3)[int(np.argmin(np.abs(a)))]
+        k = np.cross(a, e)
+        k /= np.linalg.norm(k)
+        return 2.0 * np.outer(k, k) - np.eye(3)
+    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + K + K @ K * ((1 - c) / s ** 2)
+
+
+def _predicted_transform(bone_n, bone_m, rotation_guess) -> np.ndarray:
+    """Initial transform of a part from frame n to m: twist guess + bone swing + bone midpoint."""
+    (a0, b0), (a1, b1) = bone_n, bone_m
+    R = _bone_alignment(rotation_guess @ (b0 - a0), b1 - a1) @ rotation_guess
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = (a1 + b1) / 2.0 - R @ ((a0 + b0) / 2.0)
+    return T
+
+
+def _inverse(T) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, :3] = T[:3, :3].T
+    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return out
+
+
+def _solve_markers(n_frames: int, links: dict, weights: dict, first: np.ndarray, fallback: list) -> np.ndarray:
+    """Fixed point of eq. 6.4 for one part: markers (n_frames, 3, 3) with frame 0 fixed.
+
+    ``links[(n, m)] = T`` maps frame-n positions into frame m (both directions
+    present). Frames without any link get ``fallback[n]`` (a 4×4 pose from
+    frame 0).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.linalg import spsolve
+
+    out = np.empty((n_frames, 3, 3))
+    out[0] = first
+    linked = {dst for (_, dst) in links}
+    unknown = [n for n in range(1, n_frames) if n in linked]
+    index = {n: i for i, n in enumerate(unknown)}
+    for n in range(1, n_frames):
+        if n not in index:
+            T = fallback[n]
+            out[n] = first @ T[:3, :3].T + T[:3, 3]
+    if not unknown:
+        return out
+    rows, cols, vals = [], [], []
+    rhs = np.zeros((3 * len(unknown), 3))  # columns: the three markers
+    W = np.zeros(len(unknown))
+    a_idx, b_idx = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
+    for (src, dst), T in links.items():
+        if dst not in index:
+            continue
+        i = index[dst]
+        w = weights[abs(src - dst)]
+        W[i] += w
+        R, t = T[:3, :3], T[:3, 3]
+        rhs[3 * i:3 * i + 3] += w * t[:, None]
+        if src in index:
+            j = index[src]
+            rows.append((3 * i + a_idx).ravel())
+            cols.append((3 * j + b_idx).ravel())
+            vals.append((-w * R).ravel())
+        else:  # frame 0 (fixed) or a frame without unknowns
+            known = first if src == 0 else first @ fallback[src][:3, :3].T + fallback[src][:3, 3]
+            rhs[3 * i:3 * i + 3] += w * (R @ known.T)
+    diag = np.arange(3 * len(unknown))
+    rows.append(diag)
+    cols.append(diag)
+    vals.append(np.repeat(W, 3))
+    rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+    A = coo_matrix((vals, (rows, cols)), shape=(3 * len(unknown),) * 2).tocsc()
+    X = spsolve(A, rhs)
+    X = np.asarray(X).reshape(len(unknown), 3, 3)  # (frame, coordinate, marker)
+    for n, i in index.items():
+        out[n] = X[i].T
+    return out
+
+
+def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None, window: int = 2,
+                             percentile: float = 20.0, parts=None, error: str = "normal_weighted",
+                             criteria: ICPCriteria | None = None, normal_scale: float | None = None,
+                             update: str | None = None, feature_masks=None,
+                             max_link_disagreement: float | None = 10.0,
+                             keep_skeleton_joints: bool = False,
+                             normal_smoothing: int = DEFAULT_NORMAL_SMOOTHING) -> TemporalRegistration:
+    """Register every part of every frame to the same part in frames ``n±1 ... n±t``.
+
+    Parameters
+    ----------
+    vertices : sequence of (n_f, 3) array_like of float
+        Vertices of each frame (any unit; each frame in the frame of its skeleton).
+    normals : sequence of (n_f, 3) array_like of float or None
+        Vertex normals of each frame; ``None`` computes them from ``faces``.
+    labels : sequence of (n_f,) array_like of int
+        Part id per vertex (1..15, 0 = unassigned, ignored).
+    skeletons : sequence of Skeleton
+        The tracked skeleton of each frame; frame 1's ``markers`` (if any) fix
+        the virtual markers, otherwise :func:`default_virtual_marker`.
+    faces : sequence of (m_f, 3) array_like of int, optional
+        Needed to compute the curvature features (eq. 6.1) unless
+        ``percentile == 100`` or ``feature_masks`` is given.
+    window : int
+        ``t``, the frames on each side used in eq. 6.4 (``t = 1``: consecutive
+        frames only; default 2: the accumulated error over a 40-frame turn
+        drops by about 90 % against ``t = 1`` on the benchmark heads).
+    percentile : float in (0, 100]
+        Curvature features used as ICP source: the lowest ``percentile``
+        percent of ``c`` per part, with one threshold per part over the whole
+        sequence so that the value range is the same in every matched pair.
+    parts : iterable of str, optional
+        Parts to register (default: all parts present in frame 1).
+    error, criteria, normal_scale, update
+        Passed to :func:`~meshlab_filters.registration.register_icp`.
+    feature_masks : sequence of (n_f,) array_like of bool, optional
+        Use these source vertices instead of the curvature features (e.g. a
+        random selection, for comparison).
+    max_link_disagreement : float or None
+        Degrees. A registration over ``k >= 2`` frames starts from the chain
+        of consecutive registrations; when it ends farther than this from that
+        start it is taken as failed and left out of eq. 6.4 (listed in
+        ``rejected_links``). ``None`` keeps every link (the thesis imposes no
+        such check; without it, windows of 8+ frames of a 9°-per-frame turn
+        break down on the benchmark heads).
+    normal_smoothing : int
+        Normal-smoothing iterations before eq. 6.1
+        (:func:`~meshlab_filters.curvature_features.smooth_vertex_normals`);
+        0 = eq. 6.1 as published. Default :data:`DEFAULT_NORMAL_SMOOTHING`
+        (20): on visual-hull heads the unsmoothed features are facet creases
+        that do not move with the part (per-step error 1.29° against 1.04° on
+        the procedural body, chosen there; 0.83° against 0.61° on the MakeHuman
+        body, see ``docs/benchmarks/registration.md``).
+    keep_skeleton_joints : bool
+        Use the skeleton's two joints of each part as its first two markers
+        in every frame (only the virtual marker comes from eq. 6.4), so that
+        the bone direction of the rotation is the tracked one and the
+        registration only decides the rotation about the bone. Default:
+        all three markers from eq. 6.4, as in the thesis.
+
+    Returns
+    -------
+    TemporalRegistration
+
+    References
+    ----------
+    .. [1] N. S. Lee, 2008, thesis section 6.3, eq. 6.4.
+    """
+    t = _check_window(window)
+    n_frames = len(skeletons)
+    if n_frames < 1:
+        raise InvalidMeshError("expected at least one frame, got none")
+    if not (len(vertices) == len(labels) == n_frames and (normals is None or len(normals) == n_frames)):
+        raise InvalidMeshError(f"expected one vertex array, label array, normal array and skeleton per frame, got "
+                               f"{len(vertices)}, {len(labels)}, {None if normals is None else len(normals)} and {n_frames}")
+    for i, s in enumerate(skeletons):
+        if not isinstance(s, Skeleton):
+            raise InvalidSkeletonError(f"frame {i}: expected a Skeleton, got {type(s).__name__}")
+    p = float(percentile)
+    if not 0 < p <= 100:
+        raise FilterParameterError(f"percentile: expected a number in (0, 100], got {percentile!r}")
+    V = [validate_vertices(v, name=f"frame {i}") for i, v in enumerate(vertices)]
+    L = [np.asarray(validate_per_vertex(lab, len(v), what="part labels", name=f"frame {i}")).astype(np.int64)
+         for i, (v, lab) in enumerate(zip(V, labels))]
+    if normals is None or any(nm is None for nm in normals):
+        if faces is None:
+            raise InvalidMeshError("normals not given: expected faces to compute vertex normals from")
+        N = [compute_vertex_normals(v, f) if (normals is None or normals[i] is None) else
+             np.asarray(validate_per_vertex(normals[i], len(v), what="vertex normals", columns=3, name=f"frame {i}"), float)
+             for i, (v, f) in enumerate(zip(V, faces))]
+    else:
+        N = [np.asarray(validate_per_vertex(nm, len(v), what="vertex normals", columns=3, name=f"frame {i}"), float)
+             for i, (v, nm) in enumerate(zip(V, normals))]
+    if feature_masks is not None:
+        F = [np.asarray(validate_per_vertex(m, len(v), what="feature mask", name=f"frame {i}")).astype(bool)
+             for i, (v, m) in enumerate(zip(V, feature_masks))]
+    elif p >= 100:
+        F = [np.ones(len(v), bool) for v in V]
+    else:
+        if faces is None:
+            raise InvalidMeshError(f"percentile={p:g} needs faces to compute the curvature features (eq. 6.1)")
+        C = [surface_curvature_feature(v, f, vertex_normals=nm, normal_smoothing=normal_smoothing)
+             for v, f, nm in zip(V, faces, N)]
+        thr = matched_feature_thresholds(C, L, percentile=p)
+        F = []
+        for c, lab in zip(C, L):
+            keys = np.array(sorted(thr))
+            vals = np.array([thr[k] for k in keys])
+            F.append(c <= vals[np.searchsorted(keys, lab)])
+    if parts is None:
+        present = set(np.unique(L[0]).tolist())
+        parts = [q for q in PART_NAMES if PART_IDS[q] in present]
+    else:
+        parts = list(parts)
+        for q in parts:
+            if q not in PART_IDS:
+                raise FilterParameterError(f"parts: unknown part {q!r}; expected names from {', '.join(PART_NAMES)}")
+    weights = {abs(k): w for k, w in temporal_weights(t).items()}
+    criteria = ICPCriteria() if criteria is None else criteria
+
+    markers = [dict() for _ in range(n_frames)]
+    rotations = [dict() for _ in range(n_frames)]
+    pair_results: dict = {}
+    rejected: list = []
+    if max_link_disagreement is not None and not (float(max_link_disagreement) > 0):
+        raise FilterParameterError(f"max_link_disagreement: expected a positive angle in degrees or None, got {max_link_disagreement!r}")
+    t0 = time.perf_counter()
+    for part in parts:
+        pid = PART_IDS[part]
+        ja, jb = MAIN_BONE[part]
+        bones = [(s[ja].copy(), s[jb].copy()) for s in skeletons]
+        idx = [np.flatnonzero(lab == pid) for lab in L]
+        ok = [len(i) >= MIN_PART_VERTICES for i in idx]
+        src = [i[F[f][i]] if len(i[F[f][i]]) >= 3 else i for f, i in enumerate(idx)]
+        links: dict = {}
+        # consecutive links first (constant-velocity twist guess), then longer links chained
+        step_R = np.eye(3)
+        for k in range(1, t + 1):
+            for n in range(n_frames - k):
+                m = n + k
+                if m >= n_frames or not (ok[n] and ok[m]):
+                    continue
+                if k == 1:
+                    init = _predicted_transform(bones[n], bones[m], step_R)
+                else:
+                    chain = [links.get((x, x + 1)) for x in range(n, m)]
+                    init_from_chain = not any(c is None for c in chain)
+                    if not init_from_chain:
+                        init = _predicted_transform(bones[n], bones[m], np.eye(3))
+                    else:
+                        init = np.eye(4)
+                        for c in chain:
+                            init = c @ init
+                s_i, d_i = src[n], idx[m]
+                res = register_icp(V[n][s_i], N[n][s_i], V[m][d_i], N[m][d_i], init=init, error=error,
+                                   criteria=criteria, normal_scale=normal_scale, update=update)
+                if k == 1:
+                    # the bone-only start as a second candidate guards against a wrong twist guess
+                    alt_init = _predicted_transform(bones[n], bones[m], np.eye(3))
+                    if rotation_angle_degrees(alt_init[:3, :3] @ init[:3, :3].T) > 1e-6:
+                        alt = register_icp(V[n][s_i], N[n][s_i], V[m][d_i], N[m][d_i], init=alt_init, error=error,
+                                           criteria=criteria, normal_scale=normal_scale, update=update)
+                        if alt.error < res.error:
+                            res = alt
+                    step_R = res.transformation[:3, :3]
+                elif (max_link_disagreement is not None and init_from_chain and
+                      rotation_angle_degrees(res.rotation @ init[:3, :3].T) > max_link_disagreement):
+                    # a long link that left the chained estimate far behind is a failed registration
+                    rejected.append((part, n, m))
+                    log.debug("%s: link %d -> %d rejected (%.1f° from the chained estimate)", part, n, m,
+                              rotation_angle_degrees(res.rotation @ init[:3, :3].T))
+                    pair_results[(part, n, m)] = res
+                    continue
+                pair_results[(part, n, m)] = res
+                links[(n, m)] = res.transformation
+                links[(m, n)] = _inverse(res.transformation)
+        s0 = skeletons[0]
+        virtual = np.asarray(s0.markers[part], float) if part in s0.markers else default_virtual_marker(s0, part)
+        first = np.stack([bones[0][0], bones[0][1], virtual])
+        # fallback pose of unlinked frames: bone swing from frame 1
+        fallback = [_predicted_transform(bones[0], bones[f], np.eye(3)) for f in range(n_frames)]
+        M = _solve_markers(n_frames, links, weights, first, fallback)
+        for f in range(n_frames):
+            if keep_skeleton_joints:
+                M[f][0], M[f][1] = bones[f]
+            markers[f][part] = M[f]
+            T = rigid_fit(first, M[f])
+            rotations[f][part] = T[:3, :3]
+    log.info("registered %d parts over %d frames (t=%d, %g%% features) in %.2f s", len(parts), n_frames, t, p,
+             time.perf_counter() - t0)
+    return TemporalRegistration(markers, rotations, t, p, pair_results, rejected)
+
+
+# ---------------------------------------------------------------------------
+# tracked output folder
+def _natural_key(name: str):
+    return [int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", name)]
+
+
+def _params_record(window: int, percentile: float, error: str, normal_scale, criteria: ICPCriteria,
+                   update=None, keep_skeleton_joints: bool = False,
+                   normal_smoothing: int = DEFAULT_NORMAL_SMOOTHING) -> dict:
+    return {"method": "normal-weighted ICP, multi-temporal (thesis 6.3)", "version": 2,
+            "max_link_disagreement": 10.0, "keep_skeleton_joints": bool(keep_skeleton_joints),
+            "normal_smoothing": int(normal_smoothing), "window": int(window),
+            "features": float(percentile), "error": error, "update": update,
+            "normal_scale": None if normal_scale is None else float(normal_scale),
+            "max_iterations": int(criteria.max_iterations),
+            "relative_error_change": float(criteria.relative_error_change)}
+
+
+def register_tracked_folder(out_dir, *, window: int = 2, percentile: float = 20.0, force: bool = False,
+                            error: str = "normal_weighted", criteria: ICPCriteria | None = None,
+                            normal_scale: float | None = None, update: str | None = None, parts=None,
+                            keep_skeleton_joints: bool = False,
+                            normal_smoothing: int = DEFAULT_NORMAL_SMOOTHING) -> dict:
+    """Run :func:`register_parts_over_time` on a tracked output folder and update its skeletons.
+
+    Reads ``meshes/<stem>.ply`` (vertex quality = part id) and
+    ``skeletons/<stem>.json`` for every frame (natural order of stems), and
+    writes ``markers`` (virtual marker per part) and ``rotations`` (per part,
+    relative to the first frame) into every skeleton JSON, atomically, keeping
+    all other keys. The parameters are recorded under
+    ``"registration"``; a frame whose record already matches is not written
+    again, and when every frame matches nothing is computed (unless ``force``).
+
+    Parameters
+    ----------
+    out_dir : path
+        A sequence run's output folder (contract layout).
+    window : int
+        ``t`` of eq. 6.4.
+    percentile : float
+        Curvature features in percent.
+    force : bool
+        Recompute and rewrite every frame.
+    error, criteria, normal_scale, update, parts, keep_skeleton_joints, normal_smoothing
+        As in :func:`register_parts_over_time`.
+
+    Returns
+    -------
+    dict
+        ``frames``, ``written``, ``skipped``, ``seconds`` and the mean ICP
+        iterations.
+    """
+    from . import adapter
+    from .skeleton import read_skeleton, write_skeleton
+
+    out = Path(out_dir)
+    sk_dir, mesh_dir = out / "skeletons", out / "meshes"
+    if not sk_dir.is_dir() or not mesh_dir.is_dir():
+        raise InvalidMeshError(f"{out}: expected a tracked output folder with skeletons/ and meshes/, found "
+                               f"{'no skeletons/' if not sk_dir.is_dir() else 'no meshes/'}")
+    criteria = ICPCriteria() if criteria is None else criteria
+    _check_window(window)
+    record = _params_record(window, percentile, error, normal_scale, criteria, update, keep_skeleton_joints,
+                            normal_smoothing)
+    stems = sorted((p.stem for p in sk_dir.glob("*.json") if not p.name.startswith(".")), key=_natural_key)
+    if not stems:
+        raise InvalidMeshError(f"{sk_dir}: no skeleton files")
+    missing = [s for s in stems if not (mesh_dir / f"{s}.ply").is_file()]
+    if missing:
+        raise InvalidMeshError(f"{mesh_dir}: no mesh for frame(s) {', '.join(missing[:5])}")
+    skeletons = [read_skeleton(sk_dir / f"{s}.json") for s in stems]
+    done = [sk.extra.get(REGISTRATION_KEY) == record for sk in skeletons]
+    t0 = time.perf_counter()
+    if all(done) and not force:
+        log.info("%s: all %d frames already registered with these parameters; nothing to do", out, len(stems))
+        return {"frames": len(stems), "written": 0, "skipped": len(stems), "seconds": 0.0}
+    V, Fc, L = [], [], []
+    for s in stems:
+        data = adapter.load_mesh(mesh_dir / f"{s}.ply")
+        if data.vertex_quality is None:
+            raise InvalidMeshError(f"{mesh_dir / (s + '.ply')}: expected vertex quality = part id, found no quality")
+        V.append(data.vertices)
+        Fc.append(data.faces)
+        L.append(np.rint(data.vertex_quality).astype(np.int64))
+    reg = register_parts_over_time(V, None, L, skeletons, faces=Fc, window=window, percentile=percentile,
+                                   parts=parts, error=error, criteria=criteria, normal_scale=normal_scale, update=update)
+    written = 0
+    for f, (s, sk) in enumerate(zip(stems, skeletons)):
+        if done[f] and not force:
+            continue
+        sk.markers = reg.virtual_markers(f)
+        sk.rotations = {p: R.copy() for p, R in reg.rotations[f].items()}
+        sk.extra[REGISTRATION_KEY] = json.loads(json.dumps(record))
+        write_skeleton(sk_dir / f"{s}.json", sk)
+        written += 1
+    res = list(reg.pair_results.values())
+    summary = {"frames": len(stems), "written": written, "skipped": len(stems) - written,
+               "seconds": round(time.perf_counter() - t0, 3),
+               "registrations": len(res),
+               "mean_iterations": float(np.mean([r.n_iterations for r in res])) if res else 0.0,
+               "converged": int(sum(r.converged for r in res))}
+    log.info("%s: registration written for %d of %d frames", out, written, len(stems))
+    return summary

@@ -1,0 +1,434 @@
+"""Rigid ICP registration with the normal-weighted error of the thesis (section 6.2).
+
+An Open3D-style API over plain arrays::
+
+    result = register_icp(source_points, source_normals, target_points, target_normals,
+                          init=np.eye(4), error="normal_weighted",
+                          criteria=ICPCriteria(max_iterations=50, relative_error_change=1e-3))
+    result.transformation   # (4, 4): maps source onto target
+
+Each iteration finds, for every (transformed) source point, its nearest
+target point with a KD-tree (:class:`scipy.spatial.cKDTree`; optionally
+nearest in position *and* normal), evaluates the disparity of the chosen
+error, and computes the rigid update in closed form: ``update="svd"``, the
+SVD solution of Besl & McKay / Arun (default of ``"point_to_point"``), or
+``update="point_to_plane"``, the linearised least-squares step of Chen &
+Medioni (default of the two other errors; see :func:`register_icp` for the
+measured reason). The errors are
+
+- ``"point_to_point"``  (eq. 6.2): ``sum_i min_j |p_i - p_j|``
+- ``"normal_weighted"`` (eq. 6.3): ``sum_i (1 - n_i . n_j) min_j |p_i - p_j|``
+- ``"point_to_plane"``: ``sum_i |(p_i - p_j) . n_j|``
+
+For ``"normal_weighted"`` the pairs of the update are weighted by
+``max(n_i . n_j, 0)``, so that a pair whose normals disagree (a wrong match
+between a surface and its far side, or a lost piece of surface) pulls less,
+which is what makes eq. 6.3 decrease.
+
+The loop stops when the disparity has stabilised (relative change below
+:attr:`ICPCriteria.relative_error_change`) or after
+:attr:`ICPCriteria.max_iterations` updates. Results are deterministic.
+
+References
+----------
+.. [1] P. J. Besl and N. D. McKay, "A method for registration of 3-D shapes",
+   IEEE TPAMI 14(2), 1992.
+.. [2] K. S. Arun, T. S. Huang and S. D. Blostein, "Least-squares fitting of
+   two 3-D point sets", IEEE TPAMI 9(5), 1987.
+.. [3] Y. Chen and G. Medioni, "Object modelling by registration of multiple
+   range images", Image and Vision Computing 10(3), 1992.
+.. [4] N. S. Lee, "Structural and Temporal Analysis for Time-Varying-Meshes",
+   Master's thesis, University of Tokyo, 2008, section 6.2 (eqs. 6.2, 6.3).
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import FilterParameterError, InvalidMeshError
+from .validation import validate_per_vertex, validate_points
+
+log = logging.getLogger(__name__)
+
+__all__ = ["ERRORS", "UPDATES", "ICPCriteria", "RegistrationResult", "register_icp", "rigid_fit",
+           "rotation_angle_degrees", "make_transform", "apply_transform"]
+
+#: Error (disparity) definitions accepted by :func:`register_icp`.
+ERRORS = ("normal_weighted", "point_to_point", "point_to_plane")
+#: Rigid-update rules accepted by :func:`register_icp`.
+UPDATES = ("svd", "point_to_plane")
+
+
+@dataclass(frozen=True)
+class ICPCriteria:
+    """When the ICP loop stops.
+
+    Parameters
+    ----------
+    max_iterations : int
+        Maximum number of rigid updates applied. Reaching it without the
+        disparity having stabilised gives ``converged = False``.
+    relative_error_change : float
+        The "disparity stabilised" stop of the thesis: the loop stops (and
+        ``converged = True``) as soon as the error of the current pose differs
+        from the error of the previous pose by at most
+        ``relative_error_change * previous error``. ``0`` disables it (then
+        only an exactly repeated error, or ``max_iterations``, stops the loop).
+    """
+
+    max_iterations: int = 50
+    relative_error_change: float = 1e-3
+
+    def __post_init__(self):
+        if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer)) or self.max_iterations < 0:
+            raise FilterParameterError(f"ICPCriteria.max_iterations: expected an integer >= 0, got {self.max_iterations!r}")
+        r = self.relative_error_change
+        if isinstance(r, bool) or not isinstance(r, (int, float, np.floating)) or not math.isfinite(r) or r < 0:
+            raise FilterParameterError(f"ICPCriteria.relative_error_change: expected a finite number >= 0, got {r!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class RegistrationResult:
+    """Outcome of :func:`register_icp`.
+
+    Attributes
+    ----------
+    transformation : (4, 4) ndarray of float64
+        Rigid transform mapping the source onto the target.
+    error : float
+        Disparity of the chosen error definition at ``transformation`` (sum
+        over the inlier correspondences).
+    fitness : float
+        Fraction of source points with a target point within
+        ``max_correspondence_distance``.
+    inlier_rmse : float
+        Root mean square distance of those correspondences.
+    n_iterations : int
+        Rigid updates applied.
+    converged : bool
+        True when the disparity-stabilised criterion stopped the loop.
+    error_name : str
+        Which error was minimised.
+    n_correspondences : int
+        Number of inlier correspondences.
+    """
+
+    transformation: np.ndarray
+    error: float
+    fitness: float
+    inlier_rmse: float
+    n_iterations: int
+    converged: bool
+    error_name: str = "normal_weighted"
+    n_correspondences: int = 0
+
+    @property
+    def rotation(self) -> np.ndarray:
+        return self.transformation[:3, :3]
+
+    @property
+    def translation(self) -> np.ndarray:
+        return self.transformation[:3, 3]
+
+    @property
+    def rotation_angle(self) -> float:
+        """Rotation angle of the transformation, in degrees."""
+        return rotation_angle_degrees(self.transformation[:3, :3])
+
+    def to_dict(self) -> dict:
+        return {"transformation": self.transformation.tolist(), "error": self.error, "fitness": self.fitness,
+                "inlier_rmse": self.inlier_rmse, "n_iterations": self.n_iterations, "converged": self.converged,
+                "error_name": self.error_name, "n_correspondences": self.n_correspondences}
+
+    def __repr__(self) -> str:
+        t = self.translation
+        return (f"<RegistrationResult {self.error_name}: rotation {self.rotation_angle:.3f}°, "
+                f"translation [{t[0]:.4g} {t[1]:.4g} {t[2]:.4g}], error={self.error:.6g}, "
+                f"fitness={self.fitness:.3f}, inlier_rmse={self.inlier_rmse:.4g}, "
+                f"{self.n_iterations} iterations, {'converged' if self.converged else 'NOT converged'}>")
+
+
+# ---------------------------------------------------------------------------
+# small rigid-transform helpers
+def rotation_angle_degrees(rotation) -> float:
+    """Angle (degrees) of a 3×3 rotation matrix (or of ``R_a R_bᵀ`` for a difference)."""
+    R = np.asarray(rotation, np.float64)[:3, :3]
+    c = (np.trace(R) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def make_transform(rotation=None, translation=None) -> np.ndarray:
+    """Build a (4, 4) homogeneous transform from a 3×3 rotation and a 3-vector."""
+    T = np.eye(4)
+    if rotation is not None:
+        T[:3, :3] = np.asarray(rotation, np.float64)
+    if translation is not None:
+        T[:3, 3] = np.asarray(translation, np.float64)
+    return T
+
+
+def apply_transform(transformation, points) -> np.ndarray:
+    """Apply a (4, 4) rigid transform to ``(n, 3)`` points."""
+    T = np.asarray(transformation, np.float64)
+    return np.asarray(points, np.float64) @ T[:3, :3].T + T[:3, 3]
+
+
+def rigid_fit(source, target, weights=None) -> np.ndarray:
+    """Least-squares rigid transform mapping ``source`` onto ``target`` (SVD).
+
+    Parameters
+    ----------
+    source, target : (n, 3) array_like of float
+        Corresponding points, ``n >= 3`` not all collinear for a unique answer.
+    weights : (n,) array_like of float, optional
+        Non-negative weights.
+
+    Returns
+    -------
+    (4, 4) ndarray of float64
+        Proper rotation (det = +1) and translation.
+
+    References
+    ----------
+    .. [1] Arun, Huang and Blostein 1987; Besl and McKay 1992.
+    """
+    P = np.asarray(source, np.float64)
+    Q = np.asarray(target, np.float64)
+    if weights is None:
+        mp, mq = P.mean(axis=0), Q.mean(axis=0)
+        H = (P - mp).T @ (Q - mq)
+    else:
+        w = np.asarray(weights, np.float64)
+        ws = w.sum()
+        if ws <= 0:
+            return np.eye(4)
+        mp, mq = (w @ P) / ws, (w @ Q) / ws
+        H = ((P - mp) * w[:, None]).T @ (Q - mq)
+    U, _, Vt = np.linalg.svd(H)
+    R = Vt.T @ U.T
+    if np.linalg.det(R) < 0:
+        Vt[2] *= -1.0
+        R = Vt.T @ U.T
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = mq - R @ mp
+    return T
+
+
+def _rotation_from_vector(w) -> np.ndarray:
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-15:
+        return np.eye(3)
+    k = w / theta
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(theta) * K + (1 - math.cos(theta)) * (K @ K)
+
+
+def _point_to_plane_step(P, Q, NQ, weights=None) -> np.ndarray:
+    """Linearised (weighted) point-to-plane update (Chen & Medioni 1992)."""
+    A = np.empty((len(P), 6))
+    A[:, 0] = P[:, 1] * NQ[:, 2] - P[:, 2] * NQ[:, 1]
+    A[:, 1] = P[:, 2] * NQ[:, 0] - P[:, 0] * NQ[:, 2]
+    A[:, 2] = P[:, 0] * NQ[:, 1] - P[:, 1] * NQ[:, 0]
+    A[:, 3:] = NQ
+    b = -np.einsum("ij,ij->i", P - Q, NQ)
+    Aw = A if weights is None else A * weights[:, None]
+    AtA = Aw.T @ A
+    Atb = Aw.T @ b
+    try:
+        x = np.linalg.solve(AtA, Atb)
+    except np.linalg.LinAlgError:
+        x = np.linalg.lstsq(A, b, rcond=None)[0]
+    T = np.eye(4)
+    T[:3, :3] = _rotation_from_vector(x[:3])
+    T[:3, 3] = x[3:]
+    return T
+
+
+def _check_normals(normals, n, what):
+    a = np.asarray(validate_per_vertex(normals, n, what=what, columns=3), np.float64)
+    length = np.linalg.norm(a, axis=1, keepdims=True)
+    out = np.zeros_like(a)
+    np.divide(a, length, out=out, where=length > 0)
+    return out
+
+
+def _check_transform(init) -> np.ndarray:
+    T = np.asarray(init, np.float64)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise FilterParameterError(f"init: expected a finite (4, 4) rigid transform, got shape {T.shape}")
+    R = T[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0 or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise FilterParameterError("init: expected a rigid transform (orthonormal rotation, det +1, last row 0 0 0 1)")
+    return T.copy()
+
+
+# ---------------------------------------------------------------------------
+def register_icp(source_points, source_normals, target_points, target_normals, *, init=None,
+                 error: str = "normal_weighted", criteria: ICPCriteria | None = None,
+                 max_correspondence_distance: float = math.inf, normal_scale: float | None = None,
+                 update: str | None = None) -> RegistrationResult:
+    """Rigidly register a source point set onto a target point set (ICP).
+
+    Parameters
+    ----------
+    source_points : (n, 3) array_like of float
+        Points to move (e.g. the curvature features of a part in frame n).
+    source_normals : (n, 3) array_like of float or None
+        Their normals; required for ``"normal_weighted"`` and whenever
+        ``normal_scale > 0``.
+    target_points : (m, 3) array_like of float
+        Fixed points (e.g. the same part in frame n + k).
+    target_normals : (m, 3) array_like of float or None
+        Their normals; required for ``"normal_weighted"``, ``"point_to_plane"``
+        and whenever ``normal_scale > 0``.
+    init : (4, 4) array_like of float, optional
+        Initial rigid transform of the source (default identity).
+    error : {"normal_weighted", "point_to_point", "point_to_plane"}
+        Disparity evaluated at every pose (stop test, reported ``error``):
+        eq. 6.3 (default), eq. 6.2, or the point-to-plane distance.
+    criteria : ICPCriteria, optional
+        Stop rules (default ``ICPCriteria()``).
+    max_correspondence_distance : float
+        Correspondences longer than this (Euclidean, in mesh units) are not
+        inliers: they do not enter the update, the error, the fitness or the
+        RMSE. Default: no limit (the thesis imposes no outlier threshold).
+    normal_scale : float, optional
+        How much normals count when correspondences are searched, relative to
+        the bounding-box diagonal ``D`` of the source points: the partner of a
+        source point ``(p, n)`` is the target point ``(q, m)`` nearest in the
+        6-D space ``(x, normal_scale * D * normal)``, i.e. minimising
+        ``|p - q|^2 + (normal_scale D)^2 |n - m|^2`` (one KD-tree query).
+        ``0`` is the plain closest point of Besl–McKay. Default: 0.3 for
+        ``"normal_weighted"`` with the SVD update (which needs it to slide
+        along round shapes), otherwise 0 (with the point-to-plane update the
+        normal term brought no accuracy on the benchmark heads and doubles the
+        search time).
+    update : {"svd", "point_to_plane"}, optional
+        The closed-form rigid step from the current pairs. ``"svd"``: the
+        least-squares rigid fit of Besl & McKay / Arun (weighted by
+        ``max(n_i . n_j, 0)`` for ``"normal_weighted"``). ``"point_to_plane"``:
+        the linearised least-squares step of Chen & Medioni on the target's
+        tangent planes (same weights). Default: ``"svd"`` for
+        ``"point_to_point"``, ``"point_to_plane"`` otherwise (``error=
+        "point_to_plane"`` requires it).
+
+    Returns
+    -------
+    RegistrationResult
+
+    Raises
+    ------
+    InvalidMeshError
+        Bad point or normal arrays (shape, NaN, empty, missing normals).
+    FilterParameterError
+        Unknown ``error`` or ``update``, bad ``init``, criteria, distance or scale.
+
+    Notes
+    -----
+    Each iteration: correspondences for the current pose (KD-tree), the error
+    of that pose, the stop test, then the rigid update. The error of eq. 6.3
+    is evaluated on the chosen pairs, ``sum (1 - n_i . n_j) |p_i - q_j|``.
+
+    Why the default update of ``"normal_weighted"`` is the point-to-plane
+    step: on visual-hull heads turning 9° per frame the SVD step stops in a
+    local minimum of the sliding rotation (about 3.6° mean error per step from
+    identity, against 1.2° with the point-to-plane step on the same 20 %
+    features); see ``docs/benchmarks/registration.md``. The thesis' SVD
+    variant is ``update="svd"``.
+
+    References
+    ----------
+    .. [1] Besl and McKay 1992; Arun et al. 1987; Chen and Medioni 1992.
+    .. [2] N. S. Lee, 2008, thesis section 6.2, eqs. 6.2 and 6.3.
+    """
+    if error not in ERRORS:
+        raise FilterParameterError(f"error: expected one of {', '.join(ERRORS)}, got {error!r}")
+    if update is None:
+        update = "svd" if error == "point_to_point" else "point_to_plane"
+    if update not in UPDATES:
+        raise FilterParameterError(f"update: expected one of {', '.join(UPDATES)}, got {update!r}")
+    if error == "point_to_plane" and update != "point_to_plane":
+        raise FilterParameterError("error='point_to_plane' needs update='point_to_plane'")
+    criteria = ICPCriteria() if criteria is None else criteria
+    if not isinstance(criteria, ICPCriteria):
+        raise FilterParameterError(f"criteria: expected an ICPCriteria, got {type(criteria).__name__}")
+    try:
+        dmax = float(max_correspondence_distance)
+    except (TypeError, ValueError):
+        dmax = float("nan")
+    if not dmax > 0:
+        raise FilterParameterError(f"max_correspondence_distance: expected a positive distance, got {max_correspondence_distance!r}")
+    if normal_scale is None:
+        normal_scale = 0.3 if (error == "normal_weighted" and update == "svd") else 0.0
+    if isinstance(normal_scale, bool) or not isinstance(normal_scale, (int, float, np.floating)) or not (0 <= normal_scale < math.inf):
+        raise FilterParameterError(f"normal_scale: expected a finite number >= 0, got {normal_scale!r}")
+    P0 = validate_points(source_points, what="source points", name="source")
+    Q = validate_points(target_points, what="target points", name="target")
+    need_src_n = error == "normal_weighted" or normal_scale > 0
+    need_tgt_n = need_src_n or update == "point_to_plane"
+    if need_src_n and source_normals is None:
+        raise InvalidMeshError(f"error={error!r} with normal_scale={normal_scale:g} needs source normals, got None")
+    if need_tgt_n and target_normals is None:
+        raise InvalidMeshError(f"error={error!r}, update={update!r} needs target normals, got None")
+    N0 = _check_normals(source_normals, len(P0), "source normals") if need_src_n else None
+    NQ = _check_normals(target_normals, len(Q), "target normals") if need_tgt_n else None
+    T = np.eye(4) if init is None else _check_transform(init)
+    lam = float(normal_scale) * float(np.linalg.norm(P0.max(axis=0) - P0.min(axis=0)))
+    use_normals = lam > 0
+    tree = cKDTree(np.hstack([Q, lam * NQ]) if use_normals else Q)
+    bounded = math.isfinite(dmax)
+    query = np.empty((len(P0), 6 if use_normals else 3))
+
+    def evaluate(T):
+        R, t = T[:3, :3], T[:3, 3]
+        P = P0 @ R.T + t
+        N = None if N0 is None else N0 @ R.T
+        if use_normals:
+            query[:, :3] = P
+            np.multiply(N, lam, out=query[:, 3:])
+            _, j = tree.query(query)
+            diff = P - Q[j]
+            d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        else:
+            d, j = tree.query(P)
+        if bounded:
+            ok = d <= dmax
+            P, d, j = P[ok], d[ok], j[ok]
+            N = None if N is None else N[ok]
+        if error == "point_to_point":
+            return P, d, j, None, float(d.sum())
+        if error == "normal_weighted":
+            dots = np.einsum("ij,ij->i", N, NQ[j])
+            return P, d, j, np.maximum(dots, 0.0), float((np.maximum(1.0 - dots, 0.0) * d).sum())
+        return P, d, j, None, float(np.abs(np.einsum("ij,ij->i", P - Q[j], NQ[j])).sum())
+
+    prev = None
+    converged = False
+    iterations = 0
+    state = evaluate(T)
+    while True:
+        P, d, j, w, e = state
+        if prev is not None and abs(prev - e) <= criteria.relative_error_change * prev:
+            converged = True
+            break
+        if iterations >= criteria.max_iterations or len(d) < 3:
+            break
+        if update == "point_to_plane":
+            dT = _point_to_plane_step(P, Q[j], NQ[j], w)
+        else:
+            dT = rigid_fit(P, Q[j], w)
+        T = dT @ T
+        iterations += 1
+        prev = e
+        state = evaluate(T)
+    P, d, j, w, e = state
+    n_in = len(d)
+    if n_in < 3:
+        log.warning("ICP: only %d correspondences within %g; registration left at its last pose", n_in, dmax)
+    return RegistrationResult(T, e, n_in / len(P0), float(np.sqrt(np.mean(d * d))) if n_in else 0.0,
+                              iterations, converged, error, n_in)
