@@ -1,0 +1,279 @@
+"""Benchmark of segmentation and markerless tracking (issue 5): accuracy, ablation, speed.
+
+Usage::
+
+    python benchmarks/bench_segmentation.py accuracy --data DIR [--motions all] [--bodies procedural]
+    python benchmarks/bench_segmentation.py ablation --data DIR [--motions touch,walk,dance] [--frames 20]
+    python benchmarks/bench_segmentation.py speed --data DIR [--motion turn360]
+
+``DIR/<motion>_<body>/`` holds a synthetic sequence (``frames/``, ``gt/``); a
+missing one is generated (40 frames, 100 for ``dance``, 30,000 vertices).
+Tables are printed as markdown (copied into ``docs/benchmarks/segmentation.md``).
+
+Scores (issue 5): *core accuracy* on vertices farther than 2% of body height
+from a true part boundary, *strict accuracy* on all vertices, both
+area-weighted with phantom volume (ground truth 0) excluded; joint error as a
+fraction of body height; head area-ratio coefficient of variation.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from meshlab_filters.body_model import PART_IDS
+from meshlab_filters.evaluate_segmentation import area_ratio_variation, joint_error, score_segmentation
+from meshlab_filters.segment_by_skeleton import ColorModel, mesh_topology, nearest_bone_labels, segment_by_skeleton
+from meshlab_filters.skeleton import read_skeleton
+from meshlab_filters.track_sequence import SequenceTracker
+
+MOTIONS = ("arm_swing", "walk", "run", "turn360", "touch", "dance")
+
+
+def sequence_dir(data: Path, motion: str, body: str) -> Path:
+    d = data / f"{motion}_{body}"
+    n = 100 if motion == "dance" else 40
+    meta = d / "gt" / "meta.json"
+    if not meta.exists() or len(list((d / "frames").glob("*.ply"))) < n:
+        from meshlab_filters.synthetic import generate_sequence
+
+        print(f"generating {d} ({n} frames)...", file=sys.stderr, flush=True)
+        generate_sequence(d, motion=motion, frames=n, body=body, vertices=30000, progress=False)
+    return d
+
+
+def load_sequence(d: Path, limit: int | None = None, step: int = 1):
+    from meshlab_filters import adapter
+
+    frames = sorted((d / "frames").glob("*.ply"))[:limit][::step]
+    for p in frames:
+        m = adapter.load_mesh(p)
+        yield dict(stem=p.stem, v=m.vertices, f=m.faces, c=m.vertex_colors,
+                   l=np.load(d / "gt" / "labels" / f"{p.stem}.npy"),
+                   s=read_skeleton(d / "gt" / "skeletons" / f"{p.stem}.json"))
+
+
+def track_and_score(frames, *, init: str = "gt", **tracker_options) -> list[dict]:
+    tracker = SequenceTracker(**tracker_options)
+    rows = []
+    for k, fr in enumerate(frames):
+        start = None
+        if k == 0:
+            if init == "gt":
+                start = fr["s"]
+            else:
+                from meshlab_filters.skeleton_from_geodesic_bands import initialise_skeleton
+
+                start = initialise_skeleton(fr["v"], fr["f"]).skeleton
+        t = time.perf_counter()
+        r = tracker.track(fr["v"], fr["f"], initial_skeleton=start, vertex_colors=fr["c"])
+        dt = time.perf_counter() - t
+        topo = mesh_topology(fr["v"], fr["f"])
+        sc = score_segmentation(fr["v"], fr["f"], r.segmentation.labels, fr["l"], fr["s"], topology=topo)
+        je = joint_error(r.skeleton, fr["s"])
+        gt_parts = set(np.unique(fr["l"][fr["l"] > 0]))
+        lost = [p for p in r.segmentation.missing_parts if PART_IDS[p] in gt_parts]
+        w = topo.vertex_areas
+        gt_head = float(w[fr["l"] == PART_IDS["head"]].sum() / w[fr["l"] > 0].sum())
+        rows.append(dict(stem=fr["stem"], core=sc.core_accuracy, strict=sc.strict_accuracy, fused=sc.fused,
+                         jmean=je.mean, jmax=je.max, head=r.segmentation.area_ratios["head"], lost=lost,
+                         seconds=dt, n=len(fr["v"]), gt_head=gt_head))
+    return rows
+
+
+def oracle_scores(frames) -> list[dict]:
+    out = []
+    for fr in frames:
+        topo = mesh_topology(fr["v"], fr["f"])
+        sc = score_segmentation(fr["v"], fr["f"], nearest_bone_labels(fr["v"], fr["s"]), fr["l"], fr["s"], topology=topo)
+        out.append(dict(core=sc.core_accuracy, strict=sc.strict_accuracy, fused=sc.fused))
+    return out
+
+
+def _mean(xs):
+    xs = list(xs)
+    return float(np.mean(xs)) if xs else float("nan")
+
+
+def _pct(x):
+    return "–" if x != x else f"{100 * x:.1f}"
+
+
+def cmd_accuracy(args) -> None:
+    motions = MOTIONS if args.motions == "all" else tuple(args.motions.split(","))
+    print("| body | motion | frames (fused) | core, limbs apart % | core, fused % | strict % | oracle core / strict % "
+          "| joint err mean % | worst frame % | worst joint % | frames with a part lost | head area CV % (ground truth's) | s/frame |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for body in args.bodies.split(","):
+        for motion in motions:
+            d = sequence_dir(Path(args.data), motion, body)
+            frames = list(load_sequence(d))
+            rows = track_and_score(frames, init=args.init, predictor=args.predictor)
+            orc = oracle_scores(frames)
+            apart = [r["core"] for r in rows if not r["fused"]]
+            fused = [r["core"] for r in rows if r["fused"]]
+            print(f"| {body} | {motion} | {len(rows)} ({len(fused)}) | {_pct(_mean(apart))} | {_pct(_mean(fused))} | "
+                  f"{_pct(_mean(r['strict'] for r in rows))} | {_pct(_mean(o['core'] for o in orc))} / "
+                  f"{_pct(_mean(o['strict'] for o in orc))} | {_pct(_mean(r['jmean'] for r in rows))} | "
+                  f"{_pct(max(r['jmean'] for r in rows))} | {_pct(max(r['jmax'] for r in rows))} | "
+                  f"{sum(bool(r['lost']) for r in rows)} | {100 * area_ratio_variation([r['head'] for r in rows]):.2f} "
+                  f"({100 * area_ratio_variation([r['gt_head'] for r in rows]):.2f}) | "
+                  f"{statistics.median(r['seconds'] for r in rows):.2f} |", flush=True)
+            if args.verbose:
+                for r in rows:
+                    print(f"<!-- {r['stem']} core {r['core']:.4f} strict {r['strict']:.4f} fused {r['fused']} "
+                          f"jmean {r['jmean']:.4f} jmax {r['jmax']:.4f} head {r['head']:.4f} lost {r['lost']} -->")
+
+
+SEGMENTATION_STEPS = (
+    ("nearest bone (plain)", dict(inward_rays=False, hierarchy=False, filtering=False, intersections=False)),
+    ("+ inward rays", dict(inward_rays=True, hierarchy=False, filtering=False, intersections=False)),
+    ("+ hierarchy", dict(inward_rays=True, hierarchy=True, filtering=False, intersections=False)),
+    ("+ filtering", dict(inward_rays=True, hierarchy=True, filtering=True, intersections=False)),
+    ("+ intersection handling", dict(inward_rays=True, hierarchy=True, filtering=True, intersections=True)),
+)
+
+
+def cmd_ablation(args) -> None:
+    motions = tuple(args.motions.split(","))
+    seqs = {m: list(load_sequence(sequence_dir(Path(args.data), m, args.body), limit=args.frames)) for m in motions}
+    # block 1: segmentation steps with the TRUE skeleton of every frame (isolates labelling)
+    print(f"\nBlock 1 — labelling with the true joints ({args.body}; {', '.join(motions)}; first {args.frames} frames "
+          "each; mean over frames; core apart / core fused / strict, %)\n")
+    print("| step | core, limbs apart | core, fused | strict |")
+    print("|---|---|---|---|")
+    for name, kw in list(SEGMENTATION_STEPS) + [("+ colour refinement", dict(colour=True))]:
+        res = []
+        for m, frames in seqs.items():
+            model = ColorModel()
+            for fr in frames:
+                topo = mesh_topology(fr["v"], fr["f"])
+                opts = dict(SEGMENTATION_STEPS[-1][1]) if "colour" in kw else kw
+                seg = segment_by_skeleton(fr["v"], fr["f"], fr["s"], topology=topo, vertex_colors=fr["c"],
+                                          color_model=model if "colour" in kw else None, **opts)
+                if "colour" in kw:
+                    model.update(fr["c"], seg.labels, topo.vertex_areas)
+                res.append(score_segmentation(fr["v"], fr["f"], seg.labels, fr["l"], fr["s"], topology=topo))
+        print(f"| {name} | {_pct(_mean(s.core_accuracy for s in res if not s.fused))} | "
+              f"{_pct(_mean(s.core_accuracy for s in res if s.fused))} | {_pct(_mean(s.strict_accuracy for s in res))} |",
+              flush=True)
+    # block 2: the whole tracker with joints it estimates itself (frame 1 from the true skeleton)
+    print("\nBlock 2 — tracking with estimated joints (same frames; joint error as % of height)\n")
+    print("| pipeline | core, limbs apart | core, fused | strict | joint err mean | worst frame | frames with a part lost |")
+    print("|---|---|---|---|---|---|---|")
+    rows_cfg = [("plain nearest bone, no realignment", dict(realign=False, **SEGMENTATION_STEPS[0][1]))]
+    rows_cfg += [(f"{n}, + realignment" if i == 0 else f"{n}", dict(realign=True, **kw))
+                 for i, (n, kw) in enumerate(SEGMENTATION_STEPS)]
+    rows_cfg.insert(len(rows_cfg), ("full segmentation, NO realignment", dict(realign=False, **SEGMENTATION_STEPS[-1][1])))
+    rows_cfg.append(("+ colour refinement (full pipeline + colour)", dict(realign=True, color=True, **SEGMENTATION_STEPS[-1][1])))
+    for name, kw in rows_cfg:
+        rows = []
+        for m, frames in seqs.items():
+            rows += track_and_score(frames, init="gt", predictor=args.predictor, **kw)
+        print(f"| {name} | {_pct(_mean(r['core'] for r in rows if not r['fused']))} | "
+              f"{_pct(_mean(r['core'] for r in rows if r['fused']))} | {_pct(_mean(r['strict'] for r in rows))} | "
+              f"{_pct(_mean(r['jmean'] for r in rows))} | {_pct(max(r['jmean'] for r in rows))} | "
+              f"{sum(bool(r['lost']) for r in rows)} |", flush=True)
+    orc = [o for frames in seqs.values() for o in oracle_scores(frames)]
+    print(f"| oracle: nearest bone with the TRUE joints | {_pct(_mean(o['core'] for o in orc if not o['fused']))} | "
+          f"{_pct(_mean(o['core'] for o in orc if o['fused']))} | {_pct(_mean(o['strict'] for o in orc))} | 0 | 0 | – |")
+
+
+def cmd_speed(args) -> None:
+    import pymeshlab
+
+    from meshlab_filters.realign_skeleton import realignment_reference
+    from meshlab_filters.track_sequence import track_folder, track_frame
+
+    d = sequence_dir(Path(args.data), args.motion, args.body)
+    paths = sorted((d / "frames").glob("*.ply"))
+    frames = list(load_sequence(d, limit=2))
+    f1, f2 = frames
+    topo1 = mesh_topology(f1["v"], f1["f"])
+    seg1 = segment_by_skeleton(f1["v"], f1["f"], f1["s"], topology=topo1)
+    ref = realignment_reference(f1["v"], seg1.labels, f1["s"], vertex_areas=topo1.vertex_areas)
+    tmp = Path(tempfile.mkdtemp())
+
+    def load_save():
+        ms = pymeshlab.MeshSet()
+        ms.load_new_mesh(str(paths[1]))
+        ms.save_current_mesh(str(tmp / "x.ply"), binary=True)
+
+    def recursion():
+        topo = mesh_topology(f2["v"], f2["f"])
+        track_frame(f2["v"], f2["f"], f1["s"], reference=ref, previous=f1["s"], topology=topo,
+                    max_iterations=3, tolerance=0.0)
+
+    def segmentation_only():
+        segment_by_skeleton(f2["v"], f2["f"], f1["s"])
+
+    def median_time(fn, n):
+        ts = []
+        for _ in range(n):
+            t = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t)
+        return statistics.median(ts)
+
+    load_save()
+    recursion()
+    base = median_time(load_save, args.repeats)
+    rec = median_time(recursion, args.repeats)
+    seg = median_time(segmentation_only, args.repeats)
+    nframes = min(args.track_frames, len(paths))
+    fdir = tmp / "frames"
+    fdir.mkdir()
+    for p in paths[:nframes]:
+        os.symlink(p, fdir / p.name)
+    init = d / "gt" / "skeletons" / f"{paths[0].stem}.json"
+    results = {}
+    for preset in (None, "cleanup_then_segment"):
+        t = time.perf_counter()
+        s = track_folder(fdir, tmp / f"out_{preset}", skeleton=init, preset=preset, progress=False)
+        results[preset] = (time.perf_counter() - t) / nframes
+        assert s.ok, s.failed
+    print(f"\nSpeed ({args.motion}, {args.body}, {len(f2['v'])} vertices, median of {args.repeats}; same run)\n")
+    print("| measurement | seconds | ratio to pymeshlab load+save |")
+    print("|---|---|---|")
+    print(f"| pymeshlab load + save of one frame (baseline) | {base:.4f} | 1.0 |")
+    print(f"| segmentation alone (one pass, topology included) | {seg:.4f} | {seg / base:.1f} |")
+    print(f"| segmentation with 3 realignment iterations (4 segmentations + 3 realignments) | {rec:.4f} | {rec / base:.1f} |")
+    print(f"| whole `track` run per frame, no preset ({nframes} frames) | {results[None]:.4f} | {results[None] / base:.1f} |")
+    print(f"| whole `track` run per frame, `--preset cleanup_then_segment` | {results['cleanup_then_segment']:.4f} | "
+          f"{results['cleanup_then_segment'] / base:.1f} |")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    for name in ("accuracy", "ablation", "speed"):
+        p = sub.add_parser(name)
+        p.add_argument("--data", required=True, help="folder of <motion>_<body> sequences (made when missing)")
+        p.add_argument("--predictor", default="bezier")
+    a = sub.choices["accuracy"]
+    a.add_argument("--motions", default="all")
+    a.add_argument("--bodies", default="procedural")
+    a.add_argument("--init", choices=("gt", "auto"), default="gt")
+    a.add_argument("--verbose", action="store_true")
+    b = sub.choices["ablation"]
+    b.add_argument("--motions", default="touch,walk,dance")
+    b.add_argument("--body", default="procedural")
+    b.add_argument("--frames", type=int, default=20)
+    c = sub.choices["speed"]
+    c.add_argument("--motion", default="turn360")
+    c.add_argument("--body", default="procedural")
+    c.add_argument("--repeats", type=int, default=7)
+    c.add_argument("--track-frames", type=int, default=10)
+    args = ap.parse_args(argv)
+    {"accuracy": cmd_accuracy, "ablation": cmd_ablation, "speed": cmd_speed}[args.cmd](args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

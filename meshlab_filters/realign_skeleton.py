@@ -1,0 +1,431 @@
+"""Skeleton realignment to a segmented frame (thesis section 4.3).
+
+Given a frame segmented into the 15 parts, the skeleton is moved so that each
+bone sits in its segment, with the bone lengths of the subject fixed:
+
+* trunk (chest and body): the part's segment of the reference frame (frame 1)
+  is rigidly fitted to the current mesh (trimmed ICP, Besl-McKay); the fitted
+  motions carry the neck, shoulders, chest, pelvis and hips. Fitting to the
+  whole mesh, not only to the trunk's own segment, keeps a trunk cut up by
+  limbs lying against it (fused regions) anchored, and anchoring to frame 1
+  keeps the skeleton from drifting over a sequence;
+* every other bone (head, arms, hands, legs, feet): it starts at its already
+  realigned parent joint and points at the centre of mass of its segment (the
+  thesis's "centre of mass of the segment and of its boundary ring give the
+  bone's direction", with the proximal ring replaced by the realigned joint so
+  that the chain stays connected). The offset of that centre of mass from the
+  bone in frame 1 is removed (rotated with the bone), only segment vertices
+  near the bone count (a piece of another, fused limb is ignored), and a bone
+  turns by a bounded angle per iteration. With the bone lengths fixed, this
+  places the tips of the hands, feet and head;
+* constraints: lengths of every bone fixed to the reference (so
+  shoulder-to-chest and hip-to-belly keep their frame-1 proportion), the two
+  interior lengths (pelvis -> chest, chest -> neck) flexible because chest and
+  body are fitted separately, and the shoulders limited in how far they may
+  move from the previous frame relative to the neck.
+
+Not implemented: the geodesic-band skeleton extraction of fused regions
+(section 4.3.1); fused regions are handled by the near-bone window above and by
+the trust region of :func:`meshlab_filters.track_sequence.track_frame`.
+
+References
+----------
+.. [1] N. S. Lee, "Structural and Temporal Analysis for Time-Varying-Meshes",
+   Master's thesis, University of Tokyo, 2008, sections 4.3 and 4.3.1.
+.. [2] P. J. Besl and N. D. McKay, "A method for registration of 3-D shapes",
+   IEEE TPAMI 14(2), 1992.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .body_model import JOINT_INDEX, N_PARTS, PART_IDS
+from .skeleton import Skeleton
+from .validation import validate_per_vertex, validate_vertices
+
+log = logging.getLogger(__name__)
+
+#: Parts fitted rigidly to frame 1 (their reference segment onto the mesh), with the joints they carry.
+RIGID_PARTS: dict[str, tuple[str, ...]] = {
+    "body": ("pelvis", "chest", "l_hip", "r_hip"),
+    "chest": ("chest", "neck", "l_shoulder", "r_shoulder"),
+}
+#: Bones aimed at their segment's centre of mass: ``part -> (parent, child)``.
+CHAIN_BONES: dict[str, tuple[str, str]] = {
+    "head": ("neck", "head_top"),
+    "l_hand": ("l_wrist", "l_hand_tip"), "r_hand": ("r_wrist", "r_hand_tip"),
+    "l_foot": ("l_ankle", "l_toe"), "r_foot": ("r_ankle", "r_toe"),
+    "l_upper_arm": ("l_shoulder", "l_elbow"), "l_lower_arm": ("l_elbow", "l_wrist"),
+    "r_upper_arm": ("r_shoulder", "r_elbow"), "r_lower_arm": ("r_elbow", "r_wrist"),
+    "l_upper_leg": ("l_hip", "l_knee"), "l_lower_leg": ("l_knee", "l_ankle"),
+    "r_upper_leg": ("r_hip", "r_knee"), "r_lower_leg": ("r_knee", "r_ankle"),
+}
+
+
+def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares rotation and translation with ``R @ src + t ≈ dst`` (Besl-McKay / Kabsch)."""
+    w = np.ones(len(src)) if w is None else w
+    ws = w.sum()
+    cs, cd = (w[:, None] * src).sum(0) / ws, (w[:, None] * dst).sum(0) / ws
+    H = ((src - cs) * w[:, None]).T @ (dst - cd)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
+    R = Vt.T @ D @ U.T
+    return R, cd - R @ cs
+
+
+def _limit_turn(old: np.ndarray, new: np.ndarray, max_angle: float) -> np.ndarray:
+    """Unit direction ``new``, or ``old`` turned towards it by at most ``max_angle`` radians."""
+    a = old / np.linalg.norm(old)
+    b = new / np.linalg.norm(new)
+    ang = float(np.arccos(np.clip(a @ b, -1.0, 1.0)))
+    if ang <= max_angle:
+        return b
+    perp = b - (a @ b) * a
+    n = np.linalg.norm(perp)
+    if n < 1e-12:                                  # opposite directions: keep the old one
+        return a
+    return np.cos(max_angle) * a + np.sin(max_angle) * perp / n
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Smallest rotation taking direction ``a`` to direction ``b``."""
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    v, c = np.cross(a, b), float(a @ b)
+    if c < -1 + 1e-9:
+        perp = np.cross(a, [1.0, 0, 0]) if abs(a[0]) < 0.9 else np.cross(a, [0, 1.0, 0])
+        perp /= np.linalg.norm(perp)
+        return 2 * np.outer(perp, perp) - np.eye(3)
+    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + K + K @ K / (1 + c)
+
+
+def rigid_fit(source: np.ndarray, target: np.ndarray, *, rotation=None, translation=None, iterations: int = 12,
+              trim: float = 0.8, tolerance: float = 1e-6, tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """Trimmed point-to-point ICP of ``source`` onto ``target``.
+
+    Parameters
+    ----------
+    source : (k, 3) ndarray of float64
+    target : (p, 3) ndarray of float64
+    rotation, translation : (3, 3), (3,) ndarray, optional
+        Initial transform (identity by default).
+    iterations : int
+    trim : float
+        Fraction of the closest correspondences kept each iteration.
+    tolerance : float
+        Stop when the translation update is below ``tolerance`` times the source extent.
+    tree : scipy.spatial.cKDTree, optional
+        A prebuilt tree of ``target``.
+
+    Returns
+    -------
+    rotation : (3, 3) ndarray
+    translation : (3,) ndarray
+    rms : float
+        RMS distance of the kept correspondences.
+
+    References
+    ----------
+    .. [1] Besl and McKay 1992.
+    """
+    R = np.eye(3) if rotation is None else np.asarray(rotation, float)
+    t = np.zeros(3) if translation is None else np.asarray(translation, float)
+    tree = cKDTree(target) if tree is None else tree
+    extent = float(np.ptp(source, axis=0).max()) or 1.0
+    rms = np.inf
+    k = max(3, int(trim * len(source)))
+    for _ in range(iterations):
+        moved = source @ R.T + t
+        d, idx = tree.query(moved)
+        keep = np.argpartition(d, k - 1)[:k] if k < len(d) else np.arange(len(d))
+        R2, t2 = _kabsch(moved[keep], target[idx[keep]])
+        R, t = R2 @ R, R2 @ t + t2
+        rms = float(np.sqrt(np.mean(d[keep] ** 2)))
+        if np.linalg.norm(t2) < tolerance * extent and np.abs(R2 - np.eye(3)).max() < tolerance:
+            break
+    return R, t, rms
+
+
+@dataclass(eq=False)
+class RealignmentReference:
+    """What realignment keeps from the reference frame (frame 1) of a subject.
+
+    Attributes
+    ----------
+    skeleton : Skeleton
+        The reference pose.
+    lengths : dict of (str, str) to float
+        Bone lengths of the subject (fixed during tracking).
+    templates : dict of str to (k, 3) ndarray
+        For each rigid part (:data:`RIGID_PARTS`), points of its reference
+        segment, in the reference frame.
+    offsets : dict of str to (3,) ndarray
+        For each long bone (:data:`CHAIN_BONES`), the offset of its segment's
+        centre of mass from the bone line in the reference frame; realignment
+        removes it (rotated with the bone) before aiming the bone.
+    radii : dict of str to float
+        For each aimed part, the 90th percentile of its reference segment's
+        distance to its bone: realignment ignores segment vertices farther than
+        ``radius_factor`` times that from the bone (pieces of another limb fused to it).
+    """
+
+    skeleton: Skeleton
+    lengths: dict
+    templates: dict = field(default_factory=dict)
+    offsets: dict = field(default_factory=dict)
+    radii: dict = field(default_factory=dict)
+    radius_factor: float = 1.5
+
+    def __repr__(self) -> str:
+        sizes = ", ".join(f"{p}:{len(t)}" for p, t in self.templates.items())
+        return f"<RealignmentReference height≈{self.skeleton.height():.4g}, templates {sizes or 'none'}>"
+
+
+def realignment_reference(vertices, labels, skeleton: Skeleton, *, vertex_areas=None, max_points: int = 400,
+                          seed: int = 0, offsets: bool = True, radius_factor: float = 1.5) -> RealignmentReference:
+    """Build the :class:`RealignmentReference` from a segmented reference frame.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+    labels : (n,) array_like of int
+        Part ids of the reference frame's segmentation.
+    skeleton : Skeleton
+        The reference frame's skeleton (its bone lengths become the subject's).
+    vertex_areas : (n,) array_like of float, optional
+        Weights of the centres of mass (use the same as in :func:`realign_skeleton`).
+    max_points : int
+        Points kept per template (random subsample, seeded).
+    offsets : bool
+        Record the centre-of-mass offsets of the long bones (see
+        :class:`RealignmentReference`); without them, long bones aim straight at
+        their segment's centre of mass.
+    radius_factor : float
+        Realignment uses the vertices of a segment within ``radius_factor``
+        times the part's reference radius of the bone; the offsets are measured
+        on the same vertices.
+    """
+    v = validate_vertices(vertices)
+    lab = np.asarray(validate_per_vertex(labels, len(v), what="part labels"), np.int64)
+    rng = np.random.default_rng(seed)
+    templates = {}
+    for part in RIGID_PARTS:
+        pts = v[lab == PART_IDS[part]]
+        if len(pts) > max_points:
+            pts = pts[np.sort(rng.choice(len(pts), max_points, replace=False))]
+        if len(pts) >= 10:
+            templates[part] = pts.copy()
+    w = np.ones(len(v)) if vertex_areas is None else np.asarray(vertex_areas, np.float64)
+    offs, radii = {}, {}
+    for part, (a, b) in CHAIN_BONES.items():
+        m = np.flatnonzero(lab == PART_IDS[part])
+        if len(m) < 10:
+            continue
+        dist = _segment_distance(v[m], skeleton[a], skeleton[b])
+        radii[part] = float(np.percentile(dist, 90))
+        if offsets:
+            m = m[dist <= radius_factor * radii[part]]
+            c = (w[m, None] * v[m]).sum(0) / w[m].sum()
+            d = skeleton[b] - skeleton[a]
+            d /= np.linalg.norm(d)
+            rel = c - skeleton[a]
+            offs[part] = rel - (rel @ d) * d
+    return RealignmentReference(skeleton.copy(), skeleton.bone_lengths(), templates, offs, radii, radius_factor)
+
+
+def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    d = b - a
+    t = np.clip((points - a) @ d / (d @ d), 0.0, 1.0)
+    return np.linalg.norm(points - (a + t[:, None] * d), axis=1)
+
+
+@dataclass(eq=False)
+class RealignmentResult:
+    """A realigned skeleton and how it was obtained.
+
+    Attributes
+    ----------
+    skeleton : Skeleton
+    displacement : (20,) ndarray of float64
+        How far each joint moved from the input skeleton (mesh units).
+    fit_rms : dict of str to float
+        RMS of each rigid part's fit (mesh units).
+    fallbacks : tuple of str
+        Parts whose segment was missing or too small: their bone kept the input direction.
+    """
+
+    skeleton: Skeleton
+    displacement: np.ndarray
+    fit_rms: dict
+    fallbacks: tuple = ()
+
+    @property
+    def max_displacement(self) -> float:
+        return float(self.displacement.max())
+
+    def __repr__(self) -> str:
+        fb = f", fallbacks: {', '.join(self.fallbacks)}" if self.fallbacks else ""
+        return f"<RealignmentResult max joint move {self.max_displacement:.4g}, {len(self.fit_rms)} rigid fits{fb}>"
+
+
+def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: RealignmentReference | None = None,
+                     previous: Skeleton | None = None, vertex_areas=None, max_shoulder_step: float = 0.04,
+                     min_vertices: int = 10, iterations: int = 12, whole_mesh_trunk: bool = True,
+                     max_bone_turn: float = np.radians(25.0), window: Skeleton | None = None) -> RealignmentResult:
+    """Realign ``skeleton`` to the segmentation ``labels`` of a frame.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+    labels : (n,) array_like of int
+        Part id of every vertex.
+    skeleton : Skeleton
+        The skeleton the segmentation was made with (prediction or previous iterate).
+    reference : RealignmentReference, optional
+        Frame-1 templates and bone lengths. Without one, the input skeleton's
+        bone lengths are kept and the rigid parts are fitted to a template made
+        from this very segmentation (so trunk, head, hands and feet stay put).
+    previous : Skeleton, optional
+        The previous frame's skeleton, for the shoulder constraint.
+    vertex_areas : (n,) array_like of float, optional
+        Weights of the centres of mass (default: uniform).
+    max_shoulder_step : float
+        Largest shoulder move from ``previous`` relative to the neck's move (the
+        trunk may translate freely), as a fraction of body height.
+    min_vertices : int
+        Segments with fewer vertices are not trusted (the bone keeps its input direction).
+    iterations : int
+        ICP iterations of each rigid fit.
+    max_bone_turn : float
+        Largest turn of an aimed bone in one realignment (radians): a bone
+        whose segment is misplaced by a poor start moves towards it over
+        several iterations instead of flipping.
+    window : Skeleton, optional
+        Skeleton whose bones anchor the radius window of each aimed segment
+        (default: ``skeleton``). The recursion passes the frame's starting
+        skeleton so that a window cannot slide along a fused limb over the
+        iterations.
+    whole_mesh_trunk : bool
+        Fit the chest and body templates to the whole mesh (trimmed ICP) rather
+        than to their own segments, so that a torso cut up by limbs lying
+        against it (fused regions) still anchors the skeleton.
+
+    Returns
+    -------
+    RealignmentResult
+
+    References
+    ----------
+    .. [1] Lee 2008, section 4.3 (Fig. 4.9).
+    """
+    v = validate_vertices(vertices)
+    lab = np.asarray(validate_per_vertex(labels, len(v), what="part labels"), np.int64)
+    if not isinstance(skeleton, Skeleton):
+        raise TypeError(f"expected a Skeleton, got {type(skeleton).__name__}")
+    w = np.ones(len(v)) if vertex_areas is None else np.asarray(validate_per_vertex(vertex_areas, len(v), what="vertex areas"), float)
+    if reference is None:
+        reference = realignment_reference(v, lab, skeleton, vertex_areas=w, offsets=False)
+    ref = reference.skeleton
+    L = reference.lengths
+    cur = skeleton.joints
+    out = cur.copy()
+    J = JOINT_INDEX
+    order = np.argsort(lab, kind="stable")
+    bounds = np.searchsorted(lab[order], np.arange(N_PARTS + 2))
+    segment = {p: order[bounds[i]:bounds[i + 1]] for p, i in PART_IDS.items()}
+    fits, fallbacks = {}, []
+    _tree = []
+
+    def whole_tree():
+        if not _tree:
+            _tree.append(cKDTree(v))
+        return _tree[0]
+
+    def part_fit(part):
+        joints = RIGID_PARTS[part]
+        idx = [J[j] for j in joints]
+        P_ref, P_cur = ref.joints[idx], cur[idx]
+        R0, t0 = _kabsch(P_ref, P_cur)
+        pts = v if whole_mesh_trunk else v[segment[part]]
+        tmpl = reference.templates.get(part)
+        if tmpl is None or len(v[segment[part]]) < min_vertices:
+            fallbacks.append(part)
+            return R0, t0
+        R, t, rms = rigid_fit(tmpl, pts, rotation=R0, translation=t0, iterations=iterations,
+                              tree=whole_tree() if whole_mesh_trunk else None)
+        fits[part] = (R, t, rms)
+        return R, t
+
+    def apply(R, t, joint):
+        return R @ ref.joints[J[joint]] + t
+
+    def aim(part, parent, child, Rp):
+        seg = segment[part]
+        base = out[J[parent]]
+        length = L[(parent, child)]
+        r = reference.radii.get(part)
+        if r is not None and len(seg) >= min_vertices:
+            wj = cur if window is None else window.joints
+            near = _segment_distance(v[seg], wj[J[parent]], wj[J[child]]) <= reference.radius_factor * r
+            if near.sum() >= min_vertices:
+                seg = seg[near]
+        if len(seg) >= min_vertices:
+            c = (w[seg, None] * v[seg]).sum(0) / w[seg].sum()
+            d = c - base
+            off = reference.offsets.get(part)
+            if off is not None:
+                # the centre of mass sits off the bone line by the reference offset, rotated with the bone
+                # (the trunk's rotation gives the twist, then the smallest rotation onto the current bone)
+                Rb = _rotation_between(Rp @ (ref[child] - ref[parent]), cur[J[child]] - cur[J[parent]]) @ Rp
+                d = d - Rb @ off
+            if np.linalg.norm(d) > 1e-12:
+                d = _limit_turn(cur[J[child]] - cur[J[parent]], d, max_bone_turn)
+                out[J[child]] = base + length * d
+                return
+        fallbacks.append(part)
+        d = cur[J[child]] - cur[J[parent]]
+        out[J[child]] = base + length * d / np.linalg.norm(d)
+
+    # trunk: body then chest (rigid), chest joint shared
+    Rb, tb = part_fit("body")
+    for j in ("pelvis", "l_hip", "r_hip"):
+        out[J[j]] = apply(Rb, tb, j)
+    Rc, tc = part_fit("chest")
+    for j in ("neck", "l_shoulder", "r_shoulder"):
+        out[J[j]] = apply(Rc, tc, j)
+    out[J["chest"]] = 0.5 * (apply(Rb, tb, "chest") + apply(Rc, tc, "chest"))
+    # shoulders must not jump between frames: their move relative to the neck's is limited
+    if previous is not None:
+        h = ref.height()
+        carried = out[J["neck"]] - previous["neck"]
+        for s in ("l_shoulder", "r_shoulder"):
+            step = out[J[s]] - previous[s] - carried
+            n = np.linalg.norm(step)
+            if n > max_shoulder_step * h:
+                out[J[s]] = previous[s] + carried + step * (max_shoulder_step * h / n)
+                log.debug("shoulder %s limited to a %.3g step", s, max_shoulder_step * h)
+        for s in ("l_shoulder", "r_shoulder"):   # keep the fixed neck->shoulder length
+            d = out[J[s]] - out[J["neck"]]
+            out[J[s]] = out[J["neck"]] + L[("neck", s)] * d / np.linalg.norm(d)
+    # head, limbs: every bone aims at its segment's centre of mass (offset of the reference removed)
+    aim("head", "neck", "head_top", Rc)
+    for s in "lr":
+        aim(f"{s}_upper_arm", f"{s}_shoulder", f"{s}_elbow", Rc)
+        aim(f"{s}_lower_arm", f"{s}_elbow", f"{s}_wrist", Rc)
+        aim(f"{s}_hand", f"{s}_wrist", f"{s}_hand_tip", Rc)
+        aim(f"{s}_upper_leg", f"{s}_hip", f"{s}_knee", Rb)
+        aim(f"{s}_lower_leg", f"{s}_knee", f"{s}_ankle", Rb)
+        aim(f"{s}_foot", f"{s}_ankle", f"{s}_toe", Rb)
+    new = Skeleton(out, dict(skeleton.markers), dict(skeleton.rotations), dict(skeleton.extra))
+    return RealignmentResult(new, np.linalg.norm(out - cur, axis=1),
+                             {p: f[2] for p, f in fits.items()}, tuple(dict.fromkeys(fallbacks)))
+
+
+__all__ = ["RIGID_PARTS", "CHAIN_BONES", "rigid_fit", "RealignmentReference", "realignment_reference",
+           "RealignmentResult", "realign_skeleton"]

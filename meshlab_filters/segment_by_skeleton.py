@@ -1,0 +1,742 @@
+"""Hierarchical skeleton-based segmentation of one frame (thesis section 4.2).
+
+Every vertex of a frame is labelled with one of the 15 parts of the contract
+body model, given a :class:`~meshlab_filters.skeleton.Skeleton` of the frame:
+
+1. the distance from every vertex to every bone (point-to-segment distance,
+   counting only *inward* rays: a bone on the outer side of the vertex normal
+   is ignored for that vertex, section 4.2.1);
+2. a first labelling into the 6 top-level subparts, then each subpart is
+   decomposed into its parts independently (section 4.2.2, Fig. 4.4);
+3. filtering: every label keeps only its largest connected patch, the rest is
+   unassigned and relabelled from its neighbours, by the majority label of the
+   adjacent labelled faces (case 1) or else of the neighbouring vertices
+   (case 2) (Fig. 4.6);
+4. intersection detection: two subparts that are not joined in the kinematic
+   tree but whose patches touch (left arm against right arm, arm against leg,
+   arm against head) mark a fused region; the fused subparts are decomposed
+   together into their parts so that no segment is lost (section 4.2.3,
+   Fig. 4.7);
+5. optional colour refinement: per-part RGB histograms learnt on earlier frames
+   decide boundary vertices whose neighbours carry illegitimate labels
+   (section 4.2.4).
+
+Everything is vectorised with numpy/scipy; no Python loop runs over vertices.
+
+References
+----------
+.. [1] N. S. Lee, "Structural and Temporal Analysis for Time-Varying-Meshes",
+   Master's thesis, University of Tokyo, 2008, sections 4.2.1-4.2.4.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from .body_model import (BONE_JOINT_INDICES, BONE_PART_IDS, N_PARTS, PART_IDS, PART_NAMES,
+                         SUBPART_OF, SUBPARTS, UNASSIGNED, parts_adjacent)
+from .errors import InvalidMeshError
+from .skeleton import Skeleton
+from .validation import validate_mesh, validate_per_vertex
+
+log = logging.getLogger(__name__)
+
+#: Subpart names in the order used for subpart ids 1..6 (0 = unassigned).
+SUBPART_NAMES: tuple[str, ...] = tuple(SUBPARTS)
+SUBPART_IDS: dict[str, int] = {s: i + 1 for i, s in enumerate(SUBPART_NAMES)}
+#: ``SUBPART_OF_PART_ID[part_id]`` is the subpart id of a part (index 0 -> 0).
+SUBPART_OF_PART_ID = np.array([0] + [SUBPART_IDS[SUBPART_OF[p]] for p in PART_NAMES], dtype=np.int64)
+_BONE_PART = np.array(BONE_PART_IDS, dtype=np.int64)
+_BONE_IDX = np.array(BONE_JOINT_INDICES, dtype=np.int64)
+
+
+def _kinematic_adjacency(names, adjacent) -> np.ndarray:
+    k = len(names) + 1
+    a = np.zeros((k, k), dtype=bool)
+    for i, p in enumerate(names, 1):
+        for j, q in enumerate(names, 1):
+            a[i, j] = i == j or adjacent(p, q)
+    return a
+
+
+#: ``(16, 16)`` bool: part ids joined in the kinematic tree (or equal).
+PART_ADJACENCY = _kinematic_adjacency(PART_NAMES, parts_adjacent)
+#: ``(7, 7)`` bool: subparts joined in the kinematic tree (every limb and the head join the torso).
+SUBPART_ADJACENCY = _kinematic_adjacency(SUBPART_NAMES, lambda a, b: "torso" in (a, b))
+
+
+# ---------------------------------------------------------------------------
+# mesh topology, computed once per frame and reused by every iteration
+@dataclass(eq=False)
+class MeshTopology:
+    """Connectivity and per-vertex geometry of a triangle mesh.
+
+    Attributes
+    ----------
+    edges : (e, 2) ndarray of int64
+        Unique undirected edges.
+    adjacency : (n, n) scipy.sparse.csr_matrix
+        Vertex adjacency (1 per edge, symmetric).
+    incidence : (n, m) scipy.sparse.csr_matrix
+        Vertex-face incidence.
+    vertex_areas : (n,) ndarray of float64
+        A third of the area of the faces around each vertex (sums to the surface area).
+    vertex_normals : (n, 3) ndarray of float64
+        Area-weighted unit vertex normals.
+    """
+
+    faces: np.ndarray
+    edges: np.ndarray
+    adjacency: sp.csr_matrix
+    incidence: sp.csr_matrix
+    vertex_areas: np.ndarray
+    vertex_normals: np.ndarray
+    face_areas: np.ndarray
+
+    @property
+    def n_vertices(self) -> int:
+        return self.adjacency.shape[0]
+
+    @property
+    def total_area(self) -> float:
+        return float(self.face_areas.sum())
+
+    def __repr__(self) -> str:
+        return (f"<MeshTopology {self.n_vertices} vertices, {len(self.faces)} faces, "
+                f"{len(self.edges)} edges, area {self.total_area:.4g}>")
+
+
+def mesh_topology(vertices, faces) -> MeshTopology:
+    """Build the :class:`MeshTopology` of a triangle mesh.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+    faces : (m, 3) array_like of int
+
+    Returns
+    -------
+    MeshTopology
+    """
+    v, f = validate_mesh(vertices, faces)
+    n, m = len(v), len(f)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e.sort(axis=1)
+    e = e[e[:, 0] != e[:, 1]]
+    key = np.unique(e[:, 0] * n + e[:, 1])
+    e = np.stack([key // n, key % n], axis=1)
+    rows = np.r_[e[:, 0], e[:, 1]]
+    cols = np.r_[e[:, 1], e[:, 0]]
+    order = np.argsort(rows, kind="stable")
+    indptr = np.searchsorted(rows[order], np.arange(n + 1))
+    adj = sp.csr_matrix((np.ones(len(rows), np.float32), cols[order], indptr), shape=(n, n))
+    fo = np.argsort(f.ravel(), kind="stable")
+    inc = sp.csr_matrix((np.ones(3 * m, np.float32), fo // 3, np.searchsorted(f.ravel()[fo], np.arange(n + 1))),
+                        shape=(n, m))
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    farea = 0.5 * np.linalg.norm(cross, axis=1)
+    varea = np.bincount(f.ravel(), weights=np.repeat(farea / 3.0, 3), minlength=n)
+    vn = np.stack([np.bincount(f.ravel(), weights=np.repeat(cross[:, k], 3), minlength=n) for k in range(3)], axis=1)
+    norm = np.linalg.norm(vn, axis=1)
+    vn[norm > 0] /= norm[norm > 0, None]
+    return MeshTopology(f, e, adj, inc, varea, vn, farea)
+
+
+# ---------------------------------------------------------------------------
+# 4.2.1 distance computation
+def _dot3(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``x @ y.T`` for ``(n, 3)`` and ``(k, 3)`` without BLAS (whose threads cost more than they save here)."""
+    out = np.multiply(x[:, 0:1], y[None, :, 0])
+    out += x[:, 1:2] * y[None, :, 1]
+    out += x[:, 2:3] * y[None, :, 2]
+    return out
+
+
+def vertex_bone_distances(vertices, joints, *, vertex_normals=None, inward_rays: bool = True,
+                          inward_cosine: float = 0.65) -> np.ndarray:
+    """Distance from every vertex to every bone, counting only inward rays.
+
+    The distance to a bone is the length of the perpendicular to it when the
+    foot of the perpendicular lies inside the bone, else the distance to the
+    nearer joint. With ``inward_rays``, only bones whose nearest point lies
+    inward of the vertex count: the ray from the vertex to it must make an
+    angle of at most ``arccos(inward_cosine)`` with the inward normal (the
+    thesis's rule, "opposite to the vertex normal", is ``inward_cosine = 0``:
+    the inner half-space); other bones get distance ``inf``. A vertex with no
+    bone inside the cone falls back to the half-space test, and one with every
+    ray outward (a bad normal) keeps its plain distances.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+    joints : (20, 3) array_like of float or Skeleton
+    vertex_normals : (n, 3) array_like of float, optional
+        Required when ``inward_rays`` is true.
+    inward_rays : bool
+    inward_cosine : float
+        Cosine of the half-angle of the inward cone (0: inner half-space).
+        A narrow cone keeps a limb lying against the torso from claiming the
+        torso's surface beside it (the visual hull fuses them).
+
+    Returns
+    -------
+    (n, 19) ndarray of float64
+        Column ``b`` is the distance to bone ``b`` of
+        :data:`~meshlab_filters.body_model.BONES`. Two bones meeting at a
+        joint are exactly as far from a vertex beyond both; that tie goes to
+        the bone the vertex lies beside rather than beyond (a relative change
+        of at most 1e-7 of the distance).
+
+    References
+    ----------
+    .. [1] Lee 2008, section 4.2.1 and Fig. 4.3.
+    """
+    v = np.asarray(vertices, np.float64)
+    j = joints.joints if isinstance(joints, Skeleton) else np.asarray(joints, np.float64)
+    a, b = j[_BONE_IDX[:, 0]], j[_BONE_IDX[:, 1]]
+    d = b - a
+    l2 = np.einsum("ij,ij->i", d, d)
+    va = _dot3(v, d)
+    va -= np.einsum("ij,ij->i", a, d)[None, :]                     # (v - a) . d
+    t = va / l2[None, :]
+    # how far the foot of the perpendicular lies beyond the bone (0 inside): breaks the exact ties
+    # of two bones meeting at a joint in favour of the bone the vertex lies beside rather than beyond
+    inv_len = 1.0 / np.sqrt(l2)[None, :]
+    overshoot = np.maximum(-va, 0.0) * inv_len + np.maximum(va - l2[None, :], 0.0) * inv_len
+    np.clip(t, 0.0, 1.0, out=t)
+    # |v - a - t d|^2 = |v - a|^2 - 2 t (v - a).d + t^2 |d|^2 = |v - a|^2 - t (2 (v - a).d - t |d|^2)
+    dist = _dot3(v, -2.0 * a)
+    dist += np.einsum("ij,ij->i", v, v)[:, None]
+    dist += np.einsum("ij,ij->i", a, a)[None, :]
+    va *= 2.0
+    va -= t * l2[None, :]
+    va *= t
+    dist -= va
+    np.maximum(dist, 0.0, out=dist)
+    np.sqrt(dist, out=dist)
+    dist *= 1.0 + 1e-7 * overshoot / np.maximum(dist, 1e-300)
+    if inward_rays:
+        if vertex_normals is None:
+            raise InvalidMeshError("inward rays need vertex normals; pass vertex_normals or inward_rays=False")
+        nrm = np.asarray(vertex_normals, np.float64)
+        # (a + t d - v) . n > 0: the bone lies on the outer side of the vertex
+        ray = _dot3(nrm, d)
+        ray *= t
+        ray += _dot3(nrm, a)
+        ray -= np.einsum("ij,ij->i", v, nrm)[:, None]
+        outward = ray > -inward_cosine * dist
+        none = outward.all(axis=1)
+        if none.any():                      # no bone inside the cone: the half-space test alone
+            outward[none] = ray[none] > 0.0
+            outward[outward.all(axis=1)] = False      # a bad normal: plain distances
+        dist[outward] = np.inf
+    return dist
+
+
+def part_distances(bone_distances: np.ndarray) -> np.ndarray:
+    """Reduce ``(n, 19)`` bone distances to ``(n, 15)`` part distances (min over a part's bones)."""
+    starts = np.flatnonzero(np.r_[True, _BONE_PART[1:] != _BONE_PART[:-1]])
+    return np.minimum.reduceat(bone_distances, starts, axis=1)
+
+
+# ---------------------------------------------------------------------------
+# 4.2.2 filtering
+def label_patches(labels: np.ndarray, topology: MeshTopology) -> tuple[int, np.ndarray]:
+    """Connected patches of equal non-zero label: ``(count, patch id per vertex)`` (-1 for label 0)."""
+    e = topology.edges
+    la, lb = labels[e[:, 0]], labels[e[:, 1]]
+    keep = (la == lb) & (la != UNASSIGNED)
+    n = len(labels)
+    g = sp.coo_matrix((np.ones(int(keep.sum()), np.int8), (e[keep, 0], e[keep, 1])), shape=(n, n))
+    count, comp = connected_components(g, directed=False)
+    comp = comp.astype(np.int64)
+    comp[labels == UNASSIGNED] = -1
+    return count, comp
+
+
+def keep_largest_patches(labels: np.ndarray, topology: MeshTopology, *, groups: np.ndarray | None = None,
+                         min_patch_ratio: float = 1.0) -> np.ndarray:
+    """Keep for every label only its largest connected patch (by area); unassign the rest.
+
+    Parameters
+    ----------
+    labels : (n,) ndarray of int64
+    topology : MeshTopology
+    groups : (k,) ndarray of int64, optional
+        ``groups[label]`` is the fused region of a label (labels of one region
+        are decomposed together); a secondary patch of a label is also kept
+        when it touches the main patch of another label of its fused region
+        (section 4.2.3: a fused region must not lose a segment).
+    min_patch_ratio : float
+        A secondary patch at least this fraction of its label's largest patch
+        (by area) is kept too; 1.0 keeps only the largest (the thesis's rule).
+        A part cut in two by a limb lying across it (an arm against the belly)
+        keeps both halves with e.g. 0.2.
+
+    Returns
+    -------
+    (n,) ndarray of int64
+        The filtered labels, 0 where a vertex was unassigned.
+    """
+    count, comp = label_patches(labels, topology)
+    valid = comp >= 0
+    area = np.bincount(comp[valid], weights=topology.vertex_areas[valid], minlength=count)
+    patch_label = np.zeros(count, np.int64)
+    patch_label[comp[valid]] = labels[valid]
+    # largest patch per label: sort by (label, area) and take the last of each label
+    order = np.lexsort((area, patch_label))
+    last = np.r_[patch_label[order][1:] != patch_label[order][:-1], True]
+    main = np.zeros(count, bool)
+    main[order[last]] = True
+    main[patch_label == UNASSIGNED] = False
+    if min_patch_ratio < 1.0:
+        largest = np.zeros(int(patch_label.max()) + 1 if count else 1)
+        np.maximum.at(largest, patch_label, area)
+        big = area >= min_patch_ratio * largest[patch_label]
+        main_only = main.copy()
+        main |= big & (patch_label != UNASSIGNED)
+    else:
+        main_only = main
+    if groups is not None:
+        g = np.asarray(groups)[patch_label]
+        e = topology.edges
+        ca, cb = comp[e[:, 0]], comp[e[:, 1]]
+        ok = (ca >= 0) & (cb >= 0) & (ca != cb)
+        ca, cb = ca[ok], cb[ok]
+        # a secondary patch touching the main patch of a different label of its fused group
+        fused_pair = (g[ca] == g[cb]) & (patch_label[ca] != patch_label[cb]) & (g[ca] > 0)
+        extra = np.zeros(count, bool)
+        extra[ca[fused_pair & main_only[cb]]] = True
+        extra[cb[fused_pair & main_only[ca]]] = True
+        main |= extra
+    out = labels.copy()
+    out[valid & ~main[np.where(valid, comp, 0)]] = UNASSIGNED
+    return out
+
+
+def _face_labels(labels: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Label of every face: the label shared by at least two of its vertices (0 if none)."""
+    l0, l1, l2 = labels[faces[:, 0]], labels[faces[:, 1]], labels[faces[:, 2]]
+    fl = np.where((l0 == l1) | (l0 == l2), l0, np.where(l1 == l2, l1, UNASSIGNED))
+    return fl
+
+
+def relabel_from_neighbours(labels: np.ndarray, topology: MeshTopology, *, allowed: np.ndarray | None = None,
+                            n_labels: int = N_PARTS + 1, max_rounds: int = 10_000) -> np.ndarray:
+    """Relabel unassigned vertices (label 0) from their neighbours, front by front.
+
+    Each round, an unassigned vertex with labelled neighbours takes the most
+    common label of its adjacent labelled faces (case 1; a face is labelled
+    when two of its vertices share a label). Only for an unassigned patch where
+    no vertex has a labelled face, the most common label of the neighbouring
+    vertices is used (case 2). Ties go to the smaller label id.
+
+    Parameters
+    ----------
+    labels : (n,) ndarray of int64
+    topology : MeshTopology
+    allowed : (n, n_labels) ndarray of bool, optional
+        Labels a vertex may take (e.g. the parts of its subpart); others are ignored.
+    n_labels : int
+        Number of label values including 0.
+
+    Returns
+    -------
+    (n,) ndarray of int64
+        Vertices that no labelled neighbour can reach stay 0.
+
+    References
+    ----------
+    .. [1] Lee 2008, section 4.2.2 and Fig. 4.6.
+    """
+    lab = labels.copy()
+    faces = topology.faces
+    n = len(lab)
+    un = lab == UNASSIGNED
+    if not un.any():
+        return lab
+    # patches of unassigned vertices, for the per-patch case-2 rule
+    e = topology.edges
+    keep = un[e[:, 0]] & un[e[:, 1]]
+    _, upatch = connected_components(sp.coo_matrix((np.ones(int(keep.sum()), np.int8), (e[keep, 0], e[keep, 1])), shape=(n, n)),
+                                     directed=False)
+    for _ in range(max_rounds):
+        un = lab == UNASSIGNED
+        if not un.any():
+            break
+        frontier = un & (topology.adjacency @ (~un).astype(np.float32) > 0)
+        idx = np.flatnonzero(frontier)
+        if not len(idx):
+            break
+        # case 1: labels of the labelled faces around each frontier vertex
+        inc = topology.incidence[idx]
+        row = np.repeat(np.arange(len(idx)), np.diff(inc.indptr))
+        fl = _face_labels(lab, faces[inc.indices])
+        keep = fl > 0
+        counts1 = np.bincount(row[keep] * n_labels + fl[keep], minlength=len(idx) * n_labels)
+        counts1 = counts1.reshape(len(idx), n_labels).astype(np.float32)
+        # case 2: labels of the neighbouring vertices
+        adj = topology.adjacency[idx]
+        row = np.repeat(np.arange(len(idx)), np.diff(adj.indptr))
+        nl = lab[adj.indices]
+        keep = nl > 0
+        counts2 = np.bincount(row[keep] * n_labels + nl[keep], minlength=len(idx) * n_labels)
+        counts2 = counts2.reshape(len(idx), n_labels).astype(np.float32)
+        if allowed is not None:
+            counts1 *= allowed[idx]
+            counts2 *= allowed[idx]
+        counts1[:, 0] = counts2[:, 0] = 0
+        has1 = counts1.max(axis=1) > 0
+        has2 = counts2.max(axis=1) > 0
+        patch_has1 = np.bincount(upatch[idx], weights=has1, minlength=upatch.max() + 1) > 0
+        use2 = ~has1 & has2 & ~patch_has1[upatch[idx]]
+        new = np.zeros(len(idx), np.int64)
+        new[has1] = counts1[has1].argmax(axis=1)
+        new[use2] = counts2[use2].argmax(axis=1)
+        moved = new > 0
+        if not moved.any():
+            # patches whose case-1 vertices are all blocked: fall back to case 2
+            use2 = ~has1 & has2
+            new[use2] = counts2[use2].argmax(axis=1)
+            moved = new > 0
+            if not moved.any():
+                break
+        lab[idx[moved]] = new[moved]
+    return lab
+
+
+# ---------------------------------------------------------------------------
+# 4.2.3 intersection detection
+def fused_subpart_pairs(subpart_labels: np.ndarray, topology: MeshTopology, *, min_contact_edges: int = 3) -> list[tuple[str, str]]:
+    """Pairs of subparts not joined in the kinematic tree whose patches touch.
+
+    Parameters
+    ----------
+    subpart_labels : (n,) ndarray of int64
+        Subpart ids (1..6, see :data:`SUBPART_NAMES`; 0 = unassigned).
+    topology : MeshTopology
+    min_contact_edges : int
+        Mesh edges between the two patches needed to call them fused.
+
+    Returns
+    -------
+    list of (str, str)
+        Subpart name pairs, e.g. ``[("l_arm", "r_arm")]``.
+
+    References
+    ----------
+    .. [1] Lee 2008, section 4.2.3.
+    """
+    e = topology.edges
+    la, lb = subpart_labels[e[:, 0]], subpart_labels[e[:, 1]]
+    lo, hi = np.minimum(la, lb), np.maximum(la, lb)
+    m = (lo > 0) & (lo != hi) & ~SUBPART_ADJACENCY[lo, hi]
+    k = len(SUBPART_NAMES) + 1
+    counts = np.bincount(lo[m] * k + hi[m], minlength=k * k).reshape(k, k)
+    return [(SUBPART_NAMES[i - 1], SUBPART_NAMES[j - 1]) for i, j in zip(*np.nonzero(counts >= min_contact_edges))]
+
+
+def fused_groups(pairs) -> np.ndarray:
+    """Union the fused subpart pairs: ``(7,)`` group id per subpart id (own id when not fused)."""
+    group = np.arange(len(SUBPART_NAMES) + 1)
+    for a, b in pairs:
+        ga, gb = group[SUBPART_IDS[a]], group[SUBPART_IDS[b]]
+        group[group == max(ga, gb)] = min(ga, gb)
+    return group
+
+
+# ---------------------------------------------------------------------------
+# 4.2.4 colour refinement
+@dataclass(eq=False)
+class ColorModel:
+    """Per-part RGB histograms accumulated over earlier frames (thesis 4.2.4).
+
+    Parameters
+    ----------
+    bins : int
+        Bins per channel (colours in [0, 1]).
+
+    Attributes
+    ----------
+    histograms : (16, 3, bins) ndarray of float64
+        Area-weighted counts per part id, channel and bin.
+    """
+
+    bins: int = 16
+    histograms: np.ndarray = field(default=None)
+    n_frames: int = 0
+
+    def __post_init__(self):
+        if self.histograms is None:
+            self.histograms = np.zeros((N_PARTS + 1, 3, self.bins))
+
+    def _bin(self, colors) -> np.ndarray:
+        c = np.asarray(colors, np.float64)[:, :3]
+        return np.clip((c * self.bins).astype(np.int64), 0, self.bins - 1)
+
+    def update(self, colors, labels, weights=None) -> "ColorModel":
+        """Add one segmented frame: ``colors (n, 3|4)`` in [0, 1], ``labels (n,)`` part ids."""
+        b = self._bin(colors)
+        labels = np.asarray(labels, np.int64)
+        w = np.ones(len(labels)) if weights is None else np.asarray(weights, np.float64)
+        for ch in range(3):
+            self.histograms[:, ch] += np.bincount(labels * self.bins + b[:, ch], weights=w,
+                                                  minlength=(N_PARTS + 1) * self.bins).reshape(N_PARTS + 1, self.bins)
+        self.n_frames += 1
+        return self
+
+    def probabilities(self, colors) -> np.ndarray:
+        """``(n, 16)`` probability of each vertex colour under each part's histograms."""
+        b = self._bin(colors)
+        tot = self.histograms.sum(axis=2, keepdims=True)
+        h = (self.histograms + 1e-3) / (tot + 1e-3 * self.bins)
+        p = h[:, 0, b[:, 0]] * h[:, 1, b[:, 1]] * h[:, 2, b[:, 2]]
+        p[0] = 0.0
+        return p.T
+
+    def __repr__(self) -> str:
+        seen = int((self.histograms.sum(axis=(1, 2)) > 0)[1:].sum())
+        return f"<ColorModel {self.bins} bins/channel, {self.n_frames} frames, {seen} parts seen>"
+
+
+def refine_by_color(labels: np.ndarray, colors, model: ColorModel, topology: MeshTopology, *, rounds: int = 2) -> tuple[np.ndarray, int]:
+    """Relabel edge vertices whose neighbours carry illegitimate labels, by colour.
+
+    An edge vertex is a vertex with a neighbour whose part is neither its own
+    nor joined to it in the kinematic tree. For edge vertices (shrinking) and
+    their neighbours (growing), the label changes to the candidate label (own
+    or a neighbour's) whose colour histograms give the vertex colour the
+    highest probability, when it beats the current label's.
+
+    Returns
+    -------
+    labels : (n,) ndarray of int64
+    changed : int
+        Number of vertices relabelled.
+
+    References
+    ----------
+    .. [1] Lee 2008, section 4.2.4 and Fig. 4.8.
+    """
+    lab = labels.copy()
+    prob = model.probabilities(colors)
+    e = topology.edges
+    changed = 0
+    n = len(lab)
+    for _ in range(rounds):
+        la, lb = lab[e[:, 0]], lab[e[:, 1]]
+        bad = (la > 0) & (lb > 0) & ~PART_ADJACENCY[la, lb]
+        edge_v = np.zeros(n, bool)
+        edge_v[e[bad, 0]] = edge_v[e[bad, 1]] = True
+        if not edge_v.any():
+            break
+        cand = edge_v | (topology.adjacency @ edge_v.astype(np.float32) > 0)
+        idx = np.flatnonzero(cand & (lab > 0))
+        lv = np.flatnonzero(lab)
+        onehot = sp.csr_matrix((np.ones(len(lv), np.float32), (lv, lab[lv])), shape=(n, N_PARTS + 1))
+        present = (topology.adjacency[idx] @ onehot).toarray() > 0
+        present[np.arange(len(idx)), lab[idx]] = True
+        present[:, 0] = False
+        score = np.where(present, prob[idx], -1.0)
+        best = score.argmax(axis=1)
+        better = (best != lab[idx]) & (score[np.arange(len(idx)), best] > prob[idx, lab[idx]] * 1.5)
+        if not better.any():
+            break
+        lab[idx[better]] = best[better]
+        changed += int(better.sum())
+    return lab, changed
+
+
+# ---------------------------------------------------------------------------
+@dataclass(eq=False)
+class SegmentationResult:
+    """Labels of one frame and what the segmentation found.
+
+    Attributes
+    ----------
+    labels : (n,) ndarray of int64
+        Contract part id per vertex (1..15; 0 only for vertices no labelled
+        neighbour can reach).
+    subpart_labels : (n,) ndarray of int64
+        Subpart id per vertex (1..6 in :data:`SUBPART_NAMES` order).
+    fused_regions : tuple of tuple of str
+        Groups of subparts found fused (decomposed together), e.g. ``(("l_arm", "r_arm"),)``.
+    part_areas : (16,) ndarray of float64
+        Surface area per part id (index 0: unassigned).
+    total_area : float
+    n_relabelled : int
+        Vertices unassigned by the filtering and relabelled from neighbours.
+    n_color_changed : int
+        Vertices changed by the colour refinement.
+    """
+
+    labels: np.ndarray
+    subpart_labels: np.ndarray
+    fused_regions: tuple
+    part_areas: np.ndarray
+    total_area: float
+    n_relabelled: int = 0
+    n_color_changed: int = 0
+
+    @property
+    def area_ratios(self) -> dict[str, float]:
+        """Area ratio of each part (``part -> area / total``)."""
+        tot = self.total_area if self.total_area > 0 else 1.0
+        return {p: float(self.part_areas[i + 1] / tot) for i, p in enumerate(PART_NAMES)}
+
+    @property
+    def missing_parts(self) -> tuple[str, ...]:
+        return tuple(p for i, p in enumerate(PART_NAMES) if self.part_areas[i + 1] <= 0)
+
+    def __repr__(self) -> str:
+        fused = ", ".join("+".join(g) for g in self.fused_regions) or "none"
+        miss = f", MISSING {', '.join(self.missing_parts)}" if self.missing_parts else ""
+        return (f"<SegmentationResult {len(self.labels)} vertices, {len(np.unique(self.labels[self.labels > 0]))} parts, "
+                f"fused: {fused}, relabelled {self.n_relabelled}, colour-changed {self.n_color_changed}, "
+                f"head area ratio {self.area_ratios['head']:.3f}{miss}>")
+
+
+def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=None, topology: MeshTopology | None = None,
+                        inward_rays: bool = True, hierarchy: bool = True, filtering: bool = True,
+                        intersections: bool = True, vertex_colors=None, color_model: ColorModel | None = None,
+                        min_contact_edges: int = 3, min_patch_ratio: float = 0.2,
+                        inward_cosine: float = 0.65) -> SegmentationResult:
+    """Segment one frame into the 15 parts of the body model, given its skeleton.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+    faces : (m, 3) array_like of int
+    skeleton : Skeleton
+        The frame's (estimated) skeleton, same unit and frame as the mesh.
+    vertex_normals : (n, 3) array_like of float, optional
+        Outward vertex normals (default: area-weighted normals of the faces).
+    topology : MeshTopology, optional
+        Precomputed :func:`mesh_topology` of the same mesh (reused across iterations).
+    inward_rays : bool
+        Ignore bones on the outer side of a vertex normal (4.2.1).
+    inward_cosine : float
+        Only bones within the inward cone of this cosine count (see
+        :func:`vertex_bone_distances`; 0 = the thesis's half-space).
+    hierarchy : bool
+        Label into the 6 subparts first, then decompose each (4.2.2).
+    filtering : bool
+        Keep the largest patch per label and relabel the rest from neighbours.
+    intersections : bool
+        Detect fused subparts and decompose them together (4.2.3).
+    vertex_colors : (n, 3) or (n, 4) array_like of float in [0, 1], optional
+    color_model : ColorModel, optional
+        Histograms of earlier frames; with ``vertex_colors``, enables the colour refinement (4.2.4).
+    min_contact_edges : int
+        Mesh edges between two non-adjacent subparts needed to call them fused.
+    min_patch_ratio : float
+        Filtering keeps, besides a label's largest patch, patches at least this
+        fraction of it (see :func:`keep_largest_patches`; 1.0 = thesis rule).
+
+    Returns
+    -------
+    SegmentationResult
+
+    References
+    ----------
+    .. [1] Lee 2008, section 4.2 and Figs. 4.3-4.8.
+    """
+    if not isinstance(skeleton, Skeleton):
+        raise TypeError(f"expected a Skeleton, got {type(skeleton).__name__}")
+    if topology is None:
+        v, f = validate_mesh(vertices, faces)
+        topology = mesh_topology(v, f)
+    else:
+        v = np.asarray(vertices, np.float64)
+        if len(v) != topology.n_vertices:
+            raise InvalidMeshError(f"topology is for {topology.n_vertices} vertices, got {len(v)} vertices")
+    n = len(v)
+    normals = topology.vertex_normals if vertex_normals is None else \
+        np.asarray(validate_per_vertex(vertex_normals, n, what="vertex normals", columns=3), np.float64)
+    pdist = part_distances(vertex_bone_distances(v, skeleton, vertex_normals=normals, inward_rays=inward_rays,
+                                                 inward_cosine=inward_cosine))
+    n_relabelled = 0
+    fused: list[tuple[str, ...]] = []
+
+    if hierarchy:
+        # level 1: subparts
+        sdist = np.minimum.reduceat(pdist, np.flatnonzero(np.r_[True, np.diff(SUBPART_OF_PART_ID[1:]) != 0]), axis=1)
+        sub = sdist.argmin(axis=1) + 1
+        groups = None
+        if intersections:
+            pairs = fused_subpart_pairs(keep_largest_patches(sub, topology) if filtering else sub, topology,
+                                        min_contact_edges=min_contact_edges)
+            groups = fused_groups(pairs)
+            for gid in np.unique(groups[1:]):
+                members = tuple(SUBPART_NAMES[i - 1] for i in np.flatnonzero(groups == gid) if i > 0)
+                if len(members) > 1:
+                    fused.append(members)
+        if filtering:
+            kept = keep_largest_patches(sub, topology, groups=groups, min_patch_ratio=min_patch_ratio)
+            n_relabelled += int((kept == 0).sum())
+            sub = relabel_from_neighbours(kept, topology, n_labels=len(SUBPART_NAMES) + 1)
+            sub[sub == 0] = (sdist.argmin(axis=1) + 1)[sub == 0]
+        # level 2: parts of each (possibly fused) region
+        region_of_sub = groups if groups is not None else np.arange(len(SUBPART_NAMES) + 1)
+        region = region_of_sub[sub]
+        part_region = region_of_sub[SUBPART_OF_PART_ID]          # (16,)
+        allowed = part_region[None, :] == region[:, None]          # (n, 16)
+        allowed[:, 0] = False
+        labels = np.where(allowed[:, 1:], pdist, np.inf).argmin(axis=1) + 1
+    else:
+        allowed = None
+        labels = pdist.argmin(axis=1) + 1
+        sub = SUBPART_OF_PART_ID[labels]
+
+    if filtering:
+        # (level 2 keeps only each part's large patches: a fused region's parts are already
+        # decomposed together, keeping stray patches that touch a group-mate only adds errors)
+        kept = keep_largest_patches(labels, topology, min_patch_ratio=min_patch_ratio)
+        n_relabelled += int((kept == 0).sum())
+        labels = relabel_from_neighbours(kept, topology, allowed=allowed)
+        left = labels == 0
+        if left.any():
+            src = pdist if allowed is None else np.where(allowed[:, 1:], pdist, np.inf)
+            labels[left] = src[left].argmin(axis=1) + 1
+
+    n_color = 0
+    if color_model is not None and vertex_colors is not None and color_model.n_frames > 0:
+        cols = validate_per_vertex(np.asarray(vertex_colors, np.float64)[:, :3], n, what="vertex colours", columns=3)
+        labels, n_color = refine_by_color(labels, cols, color_model, topology)
+
+    areas = np.bincount(labels, weights=topology.vertex_areas, minlength=N_PARTS + 1)
+    result = SegmentationResult(labels.astype(np.int64), SUBPART_OF_PART_ID[labels], tuple(fused), areas,
+                                topology.total_area, n_relabelled, n_color)
+    if result.missing_parts:
+        log.info("segmentation lost parts: %s", ", ".join(result.missing_parts))
+    return result
+
+
+def nearest_bone_labels(vertices, skeleton: Skeleton) -> np.ndarray:
+    """Plain nearest-bone labelling (no inward rays, no hierarchy, no filtering): the baseline.
+
+    Returns
+    -------
+    (n,) ndarray of int64
+        Part id of the nearest bone of every vertex.
+    """
+    v = np.asarray(vertices, np.float64)
+    return part_distances(vertex_bone_distances(v, skeleton, inward_rays=False)).argmin(axis=1) + 1
+
+
+def part_colors(labels) -> np.ndarray:
+    """``(n, 4)`` RGBA colours in [0, 1] of part ids (contract colours, grey for 0)."""
+    from .body_model import part_color_table
+
+    table = part_color_table().astype(np.float64) / 255.0
+    rgb = table[np.asarray(labels, np.int64)]
+    return np.hstack([rgb, np.ones((len(rgb), 1))])
+
+
+__all__ = ["MeshTopology", "mesh_topology", "vertex_bone_distances", "part_distances", "keep_largest_patches",
+           "relabel_from_neighbours", "fused_subpart_pairs", "ColorModel", "refine_by_color", "SegmentationResult",
+           "segment_by_skeleton", "nearest_bone_labels", "part_colors", "SUBPART_NAMES", "SUBPART_IDS", "PART_IDS"]

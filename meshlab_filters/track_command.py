@@ -1,0 +1,74 @@
+"""``meshlab-filters track FRAMES_DIR --out OUT``: markerless tracking of a whole sequence.
+
+Segments every frame into the 15 parts, realigns the skeleton to it and
+carries the pose to the next frame (:func:`meshlab_filters.track_sequence.track_folder`).
+Writes the contract output folder: ``skeletons/``, ``labels/`` (on the input
+files' vertices), ``meshes/``, ``areas.csv``, ``report.json``. Resumable: a
+second run skips finished frames. A frame that fails is recorded and tracking
+continues from its prediction; the exit status is then 1.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {v:g}")
+    return v
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Declare the options of ``meshlab-filters track``."""
+    from .predict_motion import PREDICTORS
+
+    parser.add_argument("frames_dir", metavar="FRAMES_DIR", help="folder of frames (natural order of file name)")
+    parser.add_argument("--out", required=True, help="output folder (never inside FRAMES_DIR)")
+    parser.add_argument("--skeleton", metavar="INIT.json", default=None,
+                        help="skeleton JSON of the first frame (default: automatic initialisation from geodesic bands)")
+    parser.add_argument("--preset", default=None,
+                        help="MLX preset (file or shipped name, e.g. cleanup_then_segment) run on each frame first; "
+                             "labels are still written on the input file's vertices")
+    parser.add_argument("--predictor", choices=PREDICTORS, default="bezier",
+                        help="motion predictor for the next frame's starting skeleton (default: %(default)s)")
+    parser.add_argument("--iterations", type=_positive_int, default=8,
+                        help="largest number of segmentation/realignment iterations per frame (default: %(default)s)")
+    parser.add_argument("--tolerance", type=_positive_float, default=0.002,
+                        help="stop iterating when no joint moves more than this fraction of body height "
+                             "(default: %(default)s)")
+    parser.add_argument("--color", action="store_true",
+                        help="colour refinement of part boundaries from earlier frames' histograms (thesis 4.2.4)")
+    parser.add_argument("--force", action="store_true", help="redo frames already done")
+
+
+def run(args) -> int:
+    """Run ``track``; 0 when every frame succeeded, 1 when some failed."""
+    from .track_sequence import track_folder
+
+    summary = track_folder(args.frames_dir, args.out, skeleton=args.skeleton, preset=args.preset,
+                           predictor=args.predictor, max_iterations=args.iterations, tolerance=args.tolerance,
+                           color=args.color, force=args.force)
+    out = Path(args.out)
+    log.info("track: %d frames done, %d already done, %d failed -> %s (skeletons/, labels/, meshes/, areas.csv)",
+             len(summary.done), len(summary.skipped), len(summary.failed), out)
+    for stem, why in summary.failed.items():
+        log.warning("frame %s failed: %s", stem, why)
+    return 0 if summary.ok else 1
