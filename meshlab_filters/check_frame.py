@@ -141,6 +141,8 @@ def check_frame(vertices, faces, *, vertex_colors=None, name: str | None = None,
     if nonmanifold:
         warnings.append(f"{nonmanifold} non-manifold edges (the cleanup preset repairs them)")
     colors = None if vertex_colors is None else np.asarray(vertex_colors, np.float64)[used]
+    if colors is not None and len(colors) and float(np.ptp(colors[:, :3], axis=0).max()) == 0.0:
+        colors = None  # readers fill a default colour where the file has none
     if colors is None:
         warnings.append("no vertex colours (colour refinement is off for this frame)")
     out = MeshData(nv, nf, vertex_colors=colors, name=name)
@@ -169,7 +171,7 @@ def check_sequence(frames) -> list:
         m = re.search(r"(\d+)(?!.*\d)", p.stem)
         if m:
             numbers.append(int(m.group(1)))
-    if len(numbers) == len(frames) and len(numbers) > 1:
+    if len(numbers) > 1:
         s = sorted(numbers)
         missing = sorted(set(range(s[0], s[-1] + 1)) - set(s))
         if missing:
@@ -182,3 +184,27 @@ def check_sequence(frames) -> list:
     for w in warnings:
         log.warning("%s", w)
     return warnings
+
+
+def check_skeleton_fits(skeleton, vertices, *, name: str = "skeleton") -> None:
+    """Refuse a skeleton that is far outside the mesh it should describe (wrong unit or frame).
+
+    At least half of the joints must lie inside the mesh's bounding box
+    grown by 10 % of its diagonal.
+
+    Raises
+    ------
+    meshlab_filters.errors.InvalidSkeletonError
+    """
+    from .errors import InvalidSkeletonError
+
+    v = np.asarray(vertices, np.float64)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    pad = 0.1 * float(np.linalg.norm(hi - lo))
+    inside = np.all((skeleton.joints >= lo - pad) & (skeleton.joints <= hi + pad), axis=1)
+    if inside.mean() < 0.5:
+        c = skeleton.joints.mean(axis=0)
+        raise InvalidSkeletonError(
+            f"{name}: only {int(inside.sum())} of 20 joints lie near the mesh (joints centred at "
+            f"[{c[0]:.4g} {c[1]:.4g} {c[2]:.4g}], mesh box [{lo[0]:.4g} {lo[1]:.4g} {lo[2]:.4g}]–"
+            f"[{hi[0]:.4g} {hi[1]:.4g} {hi[2]:.4g}]): is it in another unit or frame?")

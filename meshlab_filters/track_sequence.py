@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .check_frame import check_frame, check_sequence, check_skeleton_fits
 from .body_model import PART_NAMES
 from .predict_motion import PREDICTORS, predict_skeleton
 from .realign_skeleton import RealignmentReference, realign_skeleton, realignment_reference
@@ -274,8 +275,11 @@ def labels_on_input_vertices(input_vertices, working_vertices, working_labels) -
         return wl.copy()
     from scipy.spatial import cKDTree
 
-    _, idx = cKDTree(wv).query(iv)
-    return wl[idx]
+    out = np.zeros(len(iv), np.int64)  # input vertices with NaN/Inf coordinates stay unassigned (0)
+    ok = np.isfinite(iv).all(axis=1)
+    _, idx = cKDTree(wv).query(iv[ok])
+    out[ok] = wl[idx]
+    return out
 
 
 def areas_csv_text(rows) -> str:
@@ -362,6 +366,16 @@ def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, predictor: 
     with OutputFolder(out_dir, input_dir=frames_dir, command="track", parameters=params) as output:
         for d in ("skeletons", "labels", "meshes"):
             output.subdir(d)
+        output.stage["warnings"] = check_sequence(frames)
+        reference_diagonal = _reference_diagonal(frames)
+        if init is not None:  # a skeleton in another unit or frame stops the run before any frame
+            for f in frames:
+                try:
+                    v0 = adapter.load_raw_arrays(f)[0]
+                except Exception:
+                    continue
+                check_skeleton_fits(init, v0[np.isfinite(v0).all(axis=1)], name=params["skeleton"] or "the given skeleton")
+                break
 
         known: dict[int, Skeleton] = {}
 
@@ -390,13 +404,18 @@ def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, predictor: 
             catch_up(i)
             t0 = time.perf_counter()
             try:
-                ms = adapter.load_meshset(frame)
+                raw_v, raw_f, raw_c = adapter.load_raw_arrays(frame)
+                check = check_frame(raw_v, raw_f, vertex_colors=raw_c, name=frame.name,
+                                    reference_diagonal=reference_diagonal)
+                if check.repairs:  # work on the repaired arrays
+                    ms = meshset_from_data(check.data)
+                else:
+                    ms = adapter.load_meshset(frame)
             except Exception:
                 if tracker.history:
                     known[i] = tracker.predict()
                 raise
-            inp = ms.current_mesh()
-            input_vertices = inp.vertex_matrix().copy()
+            input_vertices = raw_v
             t1 = time.perf_counter()
             if parsed is not None:
                 from .mlx import run_preset
@@ -433,7 +452,7 @@ def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, predictor: 
                 m = adapter.load_mesh(output.path / "meshes" / f"{stem}.ply")
                 tracker.set_reference(m.vertices, m.faces, read_skeleton(output.path / "skeletons" / f"{stem}.json"))
             t4 = time.perf_counter()
-            return {"input_vertices": int(len(input_vertices)), "vertices": int(len(data.vertices)),
+            return {**check.as_dict(), "input_vertices": int(len(input_vertices)), "vertices": int(len(data.vertices)),
                     "faces": int(len(data.faces)), "total_area": seg.total_area,
                     "area_ratios": {k: round(x, 6) for k, x in seg.area_ratios.items()},
                     "fused_regions": ["+".join(g) for g in seg.fused_regions],
@@ -451,6 +470,37 @@ def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, predictor: 
                 rows.append((stem, float(e["total_area"]), e["area_ratios"]))
         atomic_write_text(output.path / "areas.csv", areas_csv_text(rows))
     return summary
+
+
+def _reference_diagonal(frames, k: int = 5):
+    """Median bounding-box diagonal of the first ``k`` readable frames (the sequence's unit)."""
+    from . import adapter
+
+    diags = []
+    for f in frames:
+        if len(diags) >= k:
+            break
+        try:
+            v = adapter.load_raw_arrays(f)[0]
+        except Exception:
+            continue
+        v = v[np.isfinite(v).all(axis=1)]
+        if len(v) > 2:
+            diags.append(float(np.linalg.norm(np.ptp(v, axis=0))))
+    return float(np.median(diags)) if diags else None
+
+
+def meshset_from_data(data):
+    """A MeshSet holding ``data`` with vertex normals computed (for repaired frames)."""
+    import pymeshlab
+
+    from . import adapter
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(adapter.data_to_mesh(data), data.name or "frame")
+    ms.compute_normal_per_vertex()
+    ms.clear_filter_script()
+    return ms
 
 
 #: Display names of segmentation filters that ``track`` skips in a preset (it segments itself).

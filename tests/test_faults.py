@@ -1,0 +1,129 @@
+"""Faults: SIGKILL at random moments of track and register, a full disk; resuming gives the uninterrupted result."""
+from __future__ import annotations
+
+import errno
+import hashlib
+import json
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from meshlab_filters.cli import main
+
+
+@pytest.fixture(scope="module")
+def sequence(tmp_path_factory):
+    from meshlab_filters.synthetic import generate_sequence
+
+    seq = generate_sequence(tmp_path_factory.mktemp("faults") / "seq", motion="walk", frames=8, vertices=6000,
+                            cameras=8, seed=9, progress=False)
+    return seq
+
+
+def _outputs(out: Path) -> dict:
+    """Every output file's content; skeleton JSONs compared by value."""
+    res = {}
+    for p in sorted(out.rglob("*")):
+        if not p.is_file() or p.name in ("report.json", ".lock") or "report" in p.parts[len(out.parts):-1]:
+            continue
+        rel = str(p.relative_to(out))
+        res[rel] = json.loads(p.read_text()) if p.suffix == ".json" else hashlib.sha256(p.read_bytes()).hexdigest()
+    return res
+
+
+def _cmd(*args):
+    return [sys.executable, "-m", "meshlab_filters.cli", *args]
+
+
+def _kill_at_random(cmd, delays, rng, progress):
+    """Start ``cmd`` and SIGKILL it after each delay (randomised); return ``progress()`` after each kill."""
+    seen = []
+    for delay in delays:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(delay * rng.uniform(0.5, 1.5))
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        seen.append(progress())
+    return seen
+
+
+def _done(out: Path, stage: str, key: str = "frames"):
+    def count():
+        try:
+            rep = json.loads((out / "report.json").read_text())
+        except (OSError, ValueError):
+            return 0
+        return sum(e.get("status") == "done" for e in rep.get("stages", {}).get(stage, {}).get(key, {}).values())
+    return count
+
+
+def test_sigkill_during_track_and_register_then_resume_is_identical(sequence, tmp_path):
+    init = str(sequence / "gt" / "skeletons" / "frame_0001.json")
+    frames = str(sequence / "frames")
+    ref = tmp_path / "ref"
+    assert main(["track", frames, "--out", str(ref), "--skeleton", init]) == 0
+    assert main(["register", str(ref), "--window", "2", "--features", "20"]) == 0
+
+    out = tmp_path / "killed"
+    rng = random.Random(1234)
+    t0 = time.perf_counter()
+    subprocess.run(_cmd("track", frames, "--out", str(tmp_path / "timing"), "--skeleton", init), check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    full = time.perf_counter() - t0
+    seen = _kill_at_random(_cmd("track", frames, "--out", str(out), "--skeleton", init),
+                           [full * f for f in (0.45, 0.3, 0.3, 0.3)], rng, _done(out, "track"))
+    assert any(0 < n < 8 for n in seen), f"no kill landed mid-run: {seen}"
+    assert main(["track", frames, "--out", str(out), "--skeleton", init]) == 0
+    t0 = time.perf_counter()
+    subprocess.run(_cmd("register", str(tmp_path / "timing"), "--window", "2"), check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    full = time.perf_counter() - t0
+    _kill_at_random(_cmd("register", str(out), "--window", "2", "--features", "20"), [full * f for f in (0.5, 0.6, 0.7)],
+                    rng, lambda: None)
+    assert main(["register", str(out), "--window", "2", "--features", "20"]) == 0
+    assert not [p for p in out.rglob(".*.tmp*")], "a half-written temporary file was left behind"
+    a, b = _outputs(ref), _outputs(out)
+    assert a.keys() == b.keys()
+    for k in a:
+        if k.endswith(".json"):
+            ja, jb = a[k], b[k]
+            np.testing.assert_allclose(np.array(list(ja["joints"].values())), np.array(list(jb["joints"].values())), atol=1e-9, err_msg=k)
+            for part in ja.get("rotations", {}):
+                np.testing.assert_allclose(ja["rotations"][part], jb["rotations"][part], atol=1e-9, err_msg=k)
+        else:
+            assert a[k] == b[k], k
+
+
+def test_disk_full_leaves_no_half_written_file_and_the_run_resumes(sequence, tmp_path, monkeypatch):
+    import meshlab_filters._atomic as atomic
+
+    init = str(sequence / "gt" / "skeletons" / "frame_0001.json")
+    frames = str(sequence / "frames")
+    out = tmp_path / "out"
+    real_replace = atomic.os.replace
+    calls = {"n": 0}
+
+    def full_disk(src, dst):
+        calls["n"] += 1
+        if "labels" in str(dst) and "frame_0004" in str(dst):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(atomic.os, "replace", full_disk)
+    assert main(["track", frames, "--out", str(out), "--skeleton", init]) == 1
+    frames_report = json.loads((out / "report.json").read_text())["stages"]["track"]["frames"]
+    assert frames_report["frame_0004"]["status"] == "failed"
+    assert "No space left on device" in frames_report["frame_0004"]["error"]
+    assert not (out / "labels" / "frame_0004.npy").exists()
+    assert not [p for p in out.rglob(".*.tmp*")]
+    monkeypatch.setattr(atomic.os, "replace", real_replace)  # space freed
+    assert main(["track", frames, "--out", str(out), "--skeleton", init]) == 0
+    assert (out / "labels" / "frame_0004.npy").exists()
