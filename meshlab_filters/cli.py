@@ -24,6 +24,7 @@ STAGE_COMMANDS = (
     ("export-bvh", "meshlab_filters.export_bvh_command", "export the tracked motion as BVH"),
     ("export-mlp", "meshlab_filters.export_mlp_command", "write MeshLab project files (and previews) for a run"),
     ("batch", "meshlab_filters.batch_command", "track many sequences in parallel (process pool or Dask cluster)"),
+    ("meshlab-plugin", "meshlab_filters.meshlab_plugin_command", "build, install or check the MeshLab bridge plugin"),
 )
 
 

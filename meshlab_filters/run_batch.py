@@ -52,13 +52,20 @@ def find_sequences(root) -> dict:
 
 
 def process_sequence(name: str, frames_dir: str, out_dir: str, *, track_args: tuple = (), register: bool = True,
-                     window: int = 2, features: float = 20.0) -> dict:
-    """Track (and register) one sequence with the single-sequence commands; never raises."""
+                     window: int = 2, features: float = 20.0, worker: bool = True) -> dict:
+    """Track (and register) one sequence with the single-sequence commands; never raises.
+
+    ``worker``: running in a worker process (its log lines get the sequence's name).
+    """
     import logging as _logging
 
     from .cli import main
 
-    _logging.basicConfig(level=_logging.INFO, format=f"%(levelname)s [{name}]: %(message)s")
+    if worker:
+        root = _logging.getLogger()
+        for h in list(root.handlers):
+            root.removeHandler(h)
+        _logging.basicConfig(level=_logging.INFO, format=f"%(levelname)s [{name}]: %(message)s")
     t0 = time.perf_counter()
     result = {"sequence": name, "frames_dir": str(frames_dir), "out": str(out_dir)}
     try:
@@ -154,7 +161,7 @@ def run_batch(sequences_dir, out_dir, *, workers: int = 1, scheduler: str | None
             client.close()
     elif workers <= 1:
         for n, args in jobs.items():
-            done(process_sequence(*args, **_kw(kw, per_seq_args[n])))
+            done(process_sequence(*args, worker=False, **_kw(kw, per_seq_args[n])))
     else:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed as cf_completed
