@@ -204,7 +204,7 @@ def _preset_text(source) -> tuple[str, str]:
         return source, "<string>"
     path = Path(source)
     if not path.exists() and isinstance(source, str) and not os.sep in source and not source.endswith(".mlx"):
-        shipped = resources.files("meshlab_filters.presets") / f"{source}.mlx"
+        shipped = _presets_root() / f"{source}.mlx"
         if shipped.is_file():
             return shipped.read_text(encoding="utf-8"), f"{source}.mlx (shipped preset)"
         raise PresetError(f"{source}: no such preset file, and no shipped preset of that name "
@@ -217,14 +217,25 @@ def _preset_text(source) -> tuple[str, str]:
         raise PresetError(f"{path}: cannot read preset: {exc}") from None
 
 
+def _presets_root():
+    """Where the shipped presets are: the installed ``meshlab_filters.presets``, or ``mlx_presets/`` of a source tree."""
+    try:
+        return resources.files("meshlab_filters.presets")
+    except ModuleNotFoundError:
+        tree = Path(__file__).resolve().parent.parent / "mlx_presets"
+        if tree.is_dir():
+            return tree
+        raise PresetError("the shipped presets are missing: reinstall meshlab_filters") from None
+
+
 def shipped_presets() -> list[str]:
     """Names of the presets shipped in ``mlx_presets/``."""
-    return sorted(p.name[:-4] for p in resources.files("meshlab_filters.presets").iterdir() if p.name.endswith(".mlx"))
+    return sorted(p.name[:-4] for p in _presets_root().iterdir() if p.name.endswith(".mlx"))
 
 
 def shipped_preset_path(name: str) -> Path:
     """Path of a shipped preset file."""
-    p = resources.files("meshlab_filters.presets") / f"{name}.mlx"
+    p = _presets_root() / f"{name}.mlx"
     if not p.is_file():
         raise PresetError(f"no shipped preset {name!r}; shipped: {', '.join(shipped_presets())}")
     return Path(str(p))

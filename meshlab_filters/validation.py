@@ -36,7 +36,12 @@ def validate_vertices(vertices, *, name: str | None = None) -> np.ndarray:
 
 def validate_faces(faces, n_vertices: int, *, name: str | None = None, allow_empty: bool = False) -> np.ndarray:
     """Return ``faces`` as a C-contiguous ``(m, 3)`` int64 array or raise."""
-    f = np.asarray(faces)
+    try:
+        f = np.asarray(faces)
+    except (TypeError, ValueError) as exc:
+        raise InvalidMeshError(f"expected faces as an (m, 3) array of vertex indices{_where(name)}, got {type(faces).__name__}: {exc}") from None
+    if f.dtype == object:
+        raise InvalidMeshError(f"expected faces as an (m, 3) array of vertex indices{_where(name)}, got ragged or non-numeric data")
     if f.size == 0:
         if allow_empty:
             return np.zeros((0, 3), dtype=np.int64)
