@@ -13,11 +13,33 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-import pymeshlab
 
+from . import array_document as _arrays
 from ._atomic import atomic_path
 from .errors import InvalidMeshError
 from .mesh_data import MeshData
+
+class _LazyModule:
+    """``pymeshlab``, imported on first use.
+
+    Inside the MeshLab GUI process (the bridge plugin, ``meshlab_plugin/``)
+    pymeshlab must never be imported; there the functions below receive an
+    :class:`~meshlab_filters.array_document.ArrayDocument` and never touch it.
+    """
+
+    def __init__(self, name: str):
+        self._name = name
+        self._module = None
+
+    def __getattr__(self, attr):
+        if self._module is None:
+            import importlib
+
+            self._module = importlib.import_module(self._name)
+        return getattr(self._module, attr)
+
+
+pymeshlab = _LazyModule("pymeshlab")
 
 # Formats pymeshlab reads (by extension), used to pick frames out of a folder.
 MESH_EXTENSIONS = (".ply", ".obj", ".off", ".stl", ".vmi", ".ptx", ".gltf", ".glb", ".3ds", ".dae", ".wrl", ".x3d", ".x3dv", ".nxs", ".nxz", ".e57", ".pts", ".apts", ".xyz", ".asc", ".tri", ".bre", ".ctm", ".fbx", ".gts", ".json", ".las", ".laz", ".wrz", ".xyz")
@@ -116,6 +138,9 @@ def data_to_mesh(data: MeshData) -> "pymeshlab.Mesh":
 @contextlib.contextmanager
 def preserved_filter_script(ms: "pymeshlab.MeshSet"):
     """Run built-in filters inside without them being recorded in ``ms``'s script."""
+    if _arrays.is_array_document(ms):
+        yield
+        return
     fd, snap = tempfile.mkstemp(suffix=".mlx")
     os.close(fd)
     try:
@@ -151,7 +176,11 @@ def write_vertex_results(ms: "pymeshlab.MeshSet", *, mesh_id: int | None = None,
     temporary point layer with the same vertex positions and MeshLab's own
     *Vertex Attribute Transfer* filter; the temporary layer is then deleted.
     None of these internal steps is recorded in the MeshSet's filter script.
+    An :class:`~meshlab_filters.array_document.ArrayDocument` is written directly.
     """
+    if _arrays.is_array_document(ms):
+        return _arrays.write_vertex_results(ms, mesh_id=mesh_id, quality=quality, colors=colors,
+                                            selection=selection, attributes=attributes)
     previous = ms.current_mesh_id()
     if mesh_id is not None:
         ms.set_current_mesh(mesh_id)
@@ -227,11 +256,15 @@ def _mesh_ids(ms) -> list[int]:
 
 def mesh_ids(ms: "pymeshlab.MeshSet") -> list[int]:
     """Ids of all layers of ``ms`` in increasing order."""
+    if _arrays.is_array_document(ms):
+        return ms.layer_ids()
     return _mesh_ids(ms)
 
 
 def add_layer(ms: "pymeshlab.MeshSet", data: MeshData, name: str, *, edges=None, set_as_current: bool = False) -> int:
     """Add ``data`` as a new layer (edges optional, for skeletons); return its id."""
+    if _arrays.is_array_document(ms):
+        return _arrays.add_layer(ms, data, name, edges=edges, set_as_current=set_as_current)
     kw = {}
     if edges is not None:
         kw["edge_matrix"] = np.asarray(edges, np.int32)
@@ -251,8 +284,12 @@ def replace_current_mesh(ms: "pymeshlab.MeshSet", data: MeshData) -> int:
 
     pymeshlab cannot change a layer's topology from Python, so a filter that
     changes connectivity (decimation) adds the result as a layer with the same
-    label and removes the old one.
+    label and removes the old one. An
+    :class:`~meshlab_filters.array_document.ArrayDocument` (the MeshLab
+    plugin) is changed in place and keeps its id.
     """
+    if _arrays.is_array_document(ms):
+        return _arrays.replace_current_mesh(ms, data)
     old = ms.current_mesh()
     label, T = old.label(), old.transform_matrix()
     with preserved_filter_script(ms):
@@ -265,6 +302,8 @@ def replace_current_mesh(ms: "pymeshlab.MeshSet", data: MeshData) -> int:
 
 def set_layer_transform(ms: "pymeshlab.MeshSet", mesh_id: int, matrix) -> None:
     """Set a layer's 4×4 transform (not frozen), as MeshLab's alignment filters do."""
+    if _arrays.is_array_document(ms):
+        return _arrays.set_layer_transform(ms, mesh_id, matrix)
     cur = ms.current_mesh_id()
     ms.set_current_mesh(mesh_id)
     with preserved_filter_script(ms):
@@ -342,4 +381,67 @@ def load_raw_arrays(path) -> tuple:
     v = m.vertex_matrix()
     f = m.face_matrix().astype(np.int64) if m.face_number() else np.zeros((0, 3), np.int64)
     c = m.vertex_color_matrix() if m.has_vertex_color() else None
+    if Path(path).suffix.lower() == ".ply":
+        # pymeshlab silently drops vertices with NaN/Inf coordinates when it reads a
+        # PLY; put them back so that indices follow the file's vertex order
+        file_v = _ply_vertex_positions(path)
+        if file_v is not None and len(file_v) > len(v):
+            ok = np.isfinite(file_v).all(axis=1)
+            if int(ok.sum()) == len(v) and np.allclose(file_v[ok], v):
+                idx = np.flatnonzero(ok)
+                f = idx[f]
+                if c is not None:
+                    full = np.zeros((len(file_v), 4))
+                    full[idx] = c
+                    c = full
+                v = file_v
     return v, f, c
+
+
+_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2", "ushort": "u2",
+              "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4", "float": "f4", "float32": "f4",
+              "double": "f8", "float64": "f8"}
+
+
+def _ply_vertex_positions(path):
+    """x, y, z of every vertex of a PLY file in file order, or None when the layout is not a simple one."""
+    try:
+        with open(path, "rb") as fh:
+            header = []
+            while True:
+                line = fh.readline()
+                if not line:
+                    return None
+                line = line.decode("ascii", "replace").strip()
+                header.append(line)
+                if line == "end_header":
+                    break
+            fmt = next((h.split()[1] for h in header if h.startswith("format ")), None)
+            elements = [h for h in header if h.startswith("element ")]
+            if not elements or elements[0].split()[1] != "vertex":
+                return None
+            n = int(elements[0].split()[2])
+            props = []
+            for h in header[header.index(elements[0]) + 1:]:
+                if h.startswith("element "):
+                    break
+                if h.startswith("property "):
+                    parts = h.split()
+                    if parts[1] == "list" or parts[1] not in _PLY_TYPES:
+                        return None
+                    props.append((parts[2], _PLY_TYPES[parts[1]]))
+            names = [p for p, _ in props]
+            if not {"x", "y", "z"} <= set(names):
+                return None
+            if fmt == "ascii":
+                rows = [fh.readline().split() for _ in range(n)]
+                arr = np.array([[float(r[names.index(k)]) for k in "xyz"] for r in rows])
+                return arr
+            order = "<" if fmt == "binary_little_endian" else ">" if fmt == "binary_big_endian" else None
+            if order is None:
+                return None
+            dt = np.dtype([(p, order + t) for p, t in props])
+            data = np.frombuffer(fh.read(dt.itemsize * n), dtype=dt, count=n)
+            return np.stack([data["x"], data["y"], data["z"]], axis=1).astype(np.float64)
+    except (OSError, ValueError, IndexError):
+        return None
