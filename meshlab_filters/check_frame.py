@@ -26,6 +26,8 @@ MIN_FACES = 200
 MAX_SCALE_RATIO = 5.0
 #: Frames with more vertices are decimated to a working mesh first (labels still go to every input vertex).
 MAX_WORKING_VERTICES = 200_000
+#: Faces of that working mesh (about 50,000 vertices: finer than the 30,000 the benchmarks use).
+WORKING_FACES = 100_000
 
 
 class FrameRefused(InvalidMeshError):
@@ -149,7 +151,7 @@ def check_frame(vertices, faces, *, vertex_colors=None, name: str | None = None,
     if out.n_vertices > max_working_vertices:
         from .decimate_with_fast_simplification import decimate_mesh
 
-        target = int(2 * max_working_vertices * 0.9)
+        target = min(WORKING_FACES, int(1.8 * max_working_vertices))
         res = decimate_mesh(out.vertices, out.faces, target_face_count=target)
         repairs.append(f"{out.n_vertices} vertices: decimated to a working mesh of {len(res.vertices)} vertices "
                        "(labels are still given for every input vertex)")
