@@ -321,17 +321,8 @@ def load_mesh(path, *, attributes=()) -> MeshData:
     InvalidMeshError
         Missing or unreadable file, or not a mesh.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise InvalidMeshError(f"{path}: no such file")
-    if path.stat().st_size == 0:
-        raise InvalidMeshError(f"{path}: empty file, expected a mesh")
-    ms = pymeshlab.MeshSet()
-    try:
-        ms.load_new_mesh(str(path))
-    except pymeshlab.PyMeshLabException as exc:
-        raise InvalidMeshError(f"{path}: cannot read as a mesh: {str(exc).strip()}") from None
-    return mesh_to_data(ms.current_mesh(), attributes=attributes, name=path.name)
+    ms = load_meshset(path)
+    return mesh_to_data(ms.current_mesh(), attributes=attributes, name=Path(path).name)
 
 
 def load_meshset(path) -> "pymeshlab.MeshSet":
