@@ -144,6 +144,11 @@ def _frames_axis(ax, stems):
     if len(stems) <= 12:
         ax.set_xticks(range(len(stems)))
         ax.set_xticklabels(stems, rotation=45, ha="right", fontsize=7)
+    else:  # frame numbers from 1, as the files are counted
+        from matplotlib.ticker import FuncFormatter, MaxNLocator
+
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{int(x) + 1}"))
 
 
 def make_figures(run: RunData, gt: dict | None = None) -> dict:
