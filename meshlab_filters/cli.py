@@ -31,7 +31,7 @@ STAGE_COMMANDS = (
 def _cmd_run_preset(args) -> int:
     from .run_preset_on_sequence import run_preset_on_sequence
 
-    summary = run_preset_on_sequence(args.preset, args.frames_dir, args.out, force=args.force)
+    summary = run_preset_on_sequence(args.preset, args.frames_dir, args.out, force=args.force, workers=args.workers)
     log.info("%s: %d frames done, %d already done, %d failed -> %s", args.preset, len(summary.done),
              len(summary.skipped), len(summary.failed), Path(args.out) / "report.json")
     return 0 if summary.ok else 1
@@ -77,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("frames_dir", metavar="FRAMES_DIR", help="folder of mesh frames (never written to)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--force", action="store_true", help="redo frames already done")
+    p.add_argument("--workers", type=int, default=1, help="frames processed in parallel (default: %(default)s)")
     p.set_defaults(func=_cmd_run_preset)
 
     p = sub.add_parser("filters", help="list the custom filters, or the parameters of one")

@@ -1,6 +1,7 @@
 """Run an MLX preset on every frame of a sequence (``meshlab-filters run-preset``)."""
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import time
@@ -8,12 +9,29 @@ from pathlib import Path
 
 from . import adapter
 from .mlx import preset_to_text, read_preset, check_preset, run_preset
-from .sequence import OutputFolder, RunSummary, list_frames, run_frames
+from .sequence import OutputFolder, RunSummary, list_frames, run_frames_parallel
 
 log = logging.getLogger(__name__)
 
 
-def run_preset_on_sequence(preset, frames_dir, out_dir, *, force: bool = False, progress: bool | None = None) -> RunSummary:
+def _preset_frame(preset, meshes_dir: str, frame: Path, stem: str) -> dict:
+    """Load one frame, run the preset, save ``meshes/<stem>.ply``; return its record."""
+    t0 = time.perf_counter()
+    ms = adapter.load_meshset(frame)
+    n_in = ms.current_mesh().vertex_number()
+    t1 = time.perf_counter()
+    run_preset(ms, preset)
+    t2 = time.perf_counter()
+    m = ms.current_mesh()
+    adapter.save_current_mesh_atomic(ms, Path(meshes_dir) / f"{stem}.ply", binary=True,
+                                     save_vertex_color=m.has_vertex_color(), save_vertex_quality=m.has_vertex_scalar())
+    t3 = time.perf_counter()
+    return {"input_vertices": n_in, "vertices": m.vertex_number(), "faces": m.face_number(),
+            "timings": {"load": round(t1 - t0, 4), "preset": round(t2 - t1, 4), "save": round(t3 - t2, 4)}}
+
+
+def run_preset_on_sequence(preset, frames_dir, out_dir, *, force: bool = False, workers: int = 1,
+                           progress: bool | None = None) -> RunSummary:
     """Apply ``preset`` to each frame of ``frames_dir``; write ``out_dir/meshes/<stem>.ply``.
 
     Parameters
@@ -26,6 +44,9 @@ def run_preset_on_sequence(preset, frames_dir, out_dir, *, force: bool = False, 
         Output folder (contract layout; ``report.json`` records every frame).
     force : bool
         Redo frames already done.
+    workers : int
+        Frames are independent here: with ``workers > 1`` they run on a pool of
+        processes (the outputs are the same).
 
     Returns
     -------
@@ -38,21 +59,7 @@ def run_preset_on_sequence(preset, frames_dir, out_dir, *, force: bool = False, 
     frames = list_frames(frames_dir)
     with OutputFolder(out_dir, input_dir=frames_dir, command="run-preset", parameters=params) as output:
         meshes = output.subdir("meshes")
-
-        def process(frame: Path, stem: str) -> dict:
-            t0 = time.perf_counter()
-            ms = adapter.load_meshset(frame)
-            n_in = ms.current_mesh().vertex_number()
-            t1 = time.perf_counter()
-            run_preset(ms, parsed)
-            t2 = time.perf_counter()
-            m = ms.current_mesh()
-            adapter.save_current_mesh_atomic(ms, meshes / f"{stem}.ply", binary=True,
-                                             save_vertex_color=m.has_vertex_color(),
-                                             save_vertex_quality=m.has_vertex_scalar())
-            t3 = time.perf_counter()
-            return {"input_vertices": n_in, "vertices": m.vertex_number(), "faces": m.face_number(),
-                    "timings": {"load": round(t1 - t0, 4), "preset": round(t2 - t1, 4), "save": round(t3 - t2, 4)}}
-
-        return run_frames(frames, output, process, outputs=lambda stem: (f"meshes/{stem}.ply",), force=force,
-                          desc="run-preset", progress=progress)
+        process = functools.partial(_preset_frame, parsed, str(meshes))
+        return run_frames_parallel(frames, output, process, workers=workers,
+                                   outputs=lambda stem: (f"meshes/{stem}.ply",), force=force,
+                                   desc="run-preset", progress=progress)

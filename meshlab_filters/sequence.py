@@ -294,3 +294,63 @@ def run_frames(frames: list[Path], output: OutputFolder, process: Callable, *, o
         summary.done.append(stem)
     summary.seconds = time.perf_counter() - t0
     return summary
+
+
+def run_frames_parallel(frames: list[Path], output: OutputFolder, process: Callable, *, workers: int = 2,
+                        outputs: Callable = lambda stem: (), force: bool = False, desc: str = "frames",
+                        progress: bool | None = None) -> RunSummary:
+    """:func:`run_frames` for independent frames, on a pool of ``workers`` processes.
+
+    ``process(frame_path, stem) -> dict`` must be picklable (a module-level
+    function or a :func:`functools.partial` of one); it writes its own output
+    files (atomically). Only this process writes ``report.json``, as frames
+    finish, in any order.
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from tqdm import tqdm
+
+    if workers <= 1:
+        return run_frames(frames, output, process, outputs=outputs, force=force, desc=desc, progress=progress)
+    summary = RunSummary()
+    t0 = time.perf_counter()
+    frames, dups = unique_stems(list(frames))
+    for name, why in dups.items():
+        log.error("%s: %s", name, why)
+        summary.failed[name] = why
+        output.record(name, "failed", file=name, error=why)
+    todo = []
+    for frame in frames:
+        if not force and output.is_done(frame.stem, outputs(frame.stem)):
+            summary.skipped.append(frame.stem)
+        else:
+            todo.append(frame)
+    bar = tqdm(total=len(todo), desc=desc, unit="frame", disable=(not progress) if progress is not None else None)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(_timed, process, frame, frame.stem): frame for frame in todo}
+        for fut in as_completed(futures):
+            frame = futures[fut]
+            stem = frame.stem
+            ok, info, seconds = fut.result()
+            if ok:
+                output.record(stem, "done", file=frame.name, seconds=round(seconds, 4), **(info or {}))
+                summary.done.append(stem)
+            else:
+                log.error("%s failed: %s", frame.name, info)
+                summary.failed[stem] = info
+                output.record(stem, "failed", file=frame.name, error=info, seconds=round(seconds, 4))
+            bar.update(1)
+    bar.close()
+    summary.seconds = time.perf_counter() - t0
+    return summary
+
+
+def _timed(process, frame, stem):
+    """Run one frame in a worker; never raises (the error comes back as text)."""
+    t = time.perf_counter()
+    try:
+        return True, process(frame, stem), time.perf_counter() - t
+    except Exception as exc:
+        msg = f"{type(exc).__name__}: {exc}" if not isinstance(exc, MeshlabFiltersError) else str(exc)
+        return False, msg, time.perf_counter() - t

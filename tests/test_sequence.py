@@ -111,3 +111,12 @@ def test_missing_or_empty_frames_folder(tmp_path):
         list_frames(tmp_path / "nope")
     with pytest.raises(SequenceError, match="no mesh files"):
         list_frames(tmp_path)
+
+
+def test_run_preset_on_two_workers_gives_the_same_outputs(frames_dir, tmp_path):
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert main(["run-preset", "cleanup", str(frames_dir), "--out", str(one)]) == 0
+    assert main(["run-preset", "cleanup", str(frames_dir), "--out", str(two), "--workers", "2"]) == 0
+    assert _digest(one) == _digest(two) and len(_digest(one)) == 20
+    stage = json.loads((two / "report.json").read_text())["stages"]["run-preset"]
+    assert stage["summary"] == {"frames": 20, "done": 20, "failed": 0}
