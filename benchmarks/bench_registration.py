@@ -41,12 +41,14 @@ sys.path.insert(0, str(ROOT))
 from meshlab_filters import adapter  # noqa: E402
 from meshlab_filters.body_model import PART_IDS  # noqa: E402
 from meshlab_filters.curvature_features import (compute_vertex_normals, matched_feature_thresholds,  # noqa: E402
-                                                surface_curvature_feature)
+                                                smooth_vertex_normals, surface_curvature_feature)
 from meshlab_filters.register_parts_over_time import register_parts_over_time  # noqa: E402
 from meshlab_filters.registration import register_icp, rotation_angle_degrees  # noqa: E402
 from meshlab_filters.skeleton import Skeleton, read_skeleton  # noqa: E402
 
 log = logging.getLogger("bench_registration")
+#: Normal-smoothing iterations of the ICP objective's normals in the "symmetric, smoothed" variant.
+OBJECTIVE_SMOOTHING = 10
 
 
 # ---------------------------------------------------------------------------
@@ -153,6 +155,10 @@ def bench_pairs(frames, part="head", repeat=3):
     PML2 = "pymeshlab ICP filter, 100%, mindistabs 10% / trgdistabs 0.1% of diagonal"
     rows[PML] = ([], [])
     rows[PML2] = ([], [])
+    SYM = "ours normal-weighted, symmetric step, 20% features (smoothed 20x)"
+    SYM_N = f"ours normal-weighted, symmetric step, 20% features (smoothed 20x), objective normals smoothed {OBJECTIVE_SMOOTHING}x"
+    objective_normals = [smooth_vertex_normals(fr["v"], fr["f"], fr["n"], iterations=OBJECTIVE_SMOOTHING)[fr["labels"] == pid]
+                         for fr in frames]
     for k in range(len(frames) - 1):
         P, N, S = parts20[k]
         Q, NQ, _ = parts20[k + 1]
@@ -166,6 +172,13 @@ def bench_pairs(frames, part="head", repeat=3):
         rows.setdefault(SMOOTH, ([], []))
         rows[SMOOTH][0].append(rotation_angle_degrees(T[:3, :3] @ Rg.T))
         rows[SMOOTH][1].append(dt)
+        NS, NQS = objective_normals[k], objective_normals[k + 1]
+        for name, fn in ((SYM, lambda: register_icp(P[S2], N[S2], Q, NQ, update="symmetric").transformation),
+                         (SYM_N, lambda: register_icp(P[S2], NS[S2], Q, NQS, update="symmetric").transformation)):
+            T, dt = timed(fn, repeat)
+            rows.setdefault(name, ([], []))
+            rows[name][0].append(rotation_angle_degrees(T[:3, :3] @ Rg.T))
+            rows[name][1].append(dt)
         fa, fb = frames[k], frames[k + 1]
         ma, mb = fa["labels"] == pid, fb["labels"] == pid
         for name, kw in ((PML, {}), (PML2, dict(mindistabs=0.1 * diag, trgdistabs=0.001 * diag))):

@@ -84,7 +84,7 @@ def _curvature_feature_filter(ms, *, percentile, per_part, normal_smoothing):
     description=("Rigid ICP of the source layer onto the reference layer, as MeshLab's own ICP filter: the result "
                  "is written as the source layer's transform (not frozen; the current transforms of both layers "
                  "are the starting alignment) and returned. Correspondences by KD-tree in position and normal, "
-                 "rigid update by the linearised point-to-plane step or by SVD (Besl-McKay), error of eq. 6.3: sum (1 - n_i.n_j) |p_i - p_j|; eq. 6.2 "
+                 "rigid update by the linearised (symmetric) point-to-plane step or by SVD (Besl-McKay), error of eq. 6.3: sum (1 - n_i.n_j) |p_i - p_j|; eq. 6.2 "
                  "(point to point) and point to plane are options. The source uses its lowest-curvature "
                  "feature vertices (eq. 6.1) when feature_percentile < 100, or its selection when "
                  "use_selection is set."),
@@ -93,7 +93,7 @@ def _curvature_feature_filter(ms, *, percentile, per_part, normal_smoothing):
         Param("reference_mesh", "mesh", None, "Fixed layer (default: the current one)"),
         Param("source_mesh", "mesh", None, "Layer to move (its transform is set)"),
         Param("error", "enum", "normal_weighted", "Error (disparity) evaluated and reported", choices=ERRORS),
-        Param("update", "enum", "default", "Rigid step: SVD (Besl-McKay) or linearised point-to-plane",
+        Param("update", "enum", "default", "Rigid step: SVD (Besl-McKay), linearised point-to-plane or symmetric point-to-plane (Rusinkiewicz)",
               choices=("default",) + UPDATES),
         Param("feature_percentile", "float", 20.0, "Source feature vertices: lowest percentage of eq. 6.1 (100 = all)"),
         Param("use_selection", "bool", False, "Use the source layer's selected vertices instead of the features"),

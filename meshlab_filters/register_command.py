@@ -48,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--error", choices=ERRORS, default="normal_weighted",
                         help="ICP error: eq. 6.3 (default), eq. 6.2 or point to plane")
     parser.add_argument("--update", choices=UPDATES, default=None,
-                        help="ICP rigid step: linearised point-to-plane (default) or SVD (Besl-McKay; default of point_to_point)")
+                        help="ICP rigid step: symmetric point-to-plane (default of normal_weighted), linearised point-to-plane (default of point_to_plane) or SVD (Besl-McKay; default of point_to_point)")
     parser.add_argument("--max-iterations", type=_positive_int, default=50,
                         help="maximum ICP updates per registration (default: %(default)s)")
     parser.add_argument("--parts", default="", help="comma-separated part names (default: every part present)")

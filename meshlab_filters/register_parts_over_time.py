@@ -47,7 +47,8 @@ from pathlib import Path
 import numpy as np
 
 from .body_model import MAIN_BONE, PART_IDS, PART_NAMES
-from .curvature_features import compute_vertex_normals, matched_feature_thresholds, surface_curvature_feature
+from .curvature_features import (compute_vertex_normals, matched_feature_thresholds, smooth_vertex_normals,
+                                 surface_curvature_feature)
 from .errors import FilterParameterError, InvalidMeshError, InvalidSkeletonError
 from .registration import ICPCriteria, register_icp, rigid_fit, rotation_angle_degrees
 from .skeleton import Skeleton
@@ -56,14 +57,30 @@ from .validation import validate_per_vertex, validate_vertices
 log = logging.getLogger(__name__)
 
 __all__ = ["temporal_weights", "TemporalRegistration", "register_parts_over_time", "register_tracked_folder",
-           "default_virtual_marker", "REGISTRATION_KEY"]
+           "default_virtual_marker", "REGISTRATION_KEY", "UNMEASURED_KEY"]
 
 #: Key of the skeleton JSON where the parameters of the registration are recorded.
 REGISTRATION_KEY = "registration"
+#: Key of the skeleton JSON listing the parts whose rotation could not be measured in that frame.
+UNMEASURED_KEY = "unmeasured_rotations"
 #: Normal-smoothing iterations before eq. 6.1 in the sequence registration (0 = as published).
 DEFAULT_NORMAL_SMOOTHING = 20
+#: Normal-smoothing iterations of the normals used by the ICP objective (not by eq. 6.1).
+DEFAULT_OBJECTIVE_NORMAL_SMOOTHING = 0
 #: Parts with fewer vertices in a frame are not registered in that frame.
 MIN_PART_VERTICES = 10
+#: Kinematic parent of each part: its measured rotation step is the first start of the child's ICP.
+PARENT_PART = {"head": "chest", "chest": "body", "body": None,
+               "l_upper_arm": "chest", "l_lower_arm": "l_upper_arm", "l_hand": "l_lower_arm",
+               "r_upper_arm": "chest", "r_lower_arm": "r_upper_arm", "r_hand": "r_lower_arm",
+               "l_upper_leg": "body", "l_lower_leg": "l_upper_leg", "l_foot": "l_lower_leg",
+               "r_upper_leg": "body", "r_lower_leg": "r_upper_leg", "r_foot": "r_lower_leg"}
+#: Rounds of outlier-link rejection after eq. 6.4 is first solved.
+MAX_REJECTION_ROUNDS = 10
+#: A start other than the parent's step replaces it only when its eq. 6.3 disparity is this much lower.
+START_TIE_TOLERANCE = 0.05
+#: A registration whose part centroid lands farther than this (in part diameters) from the target's is failed.
+MAX_CENTROID_MISS = 0.5
 
 
 def temporal_weights(window: int) -> dict[int, float]:
@@ -116,7 +133,16 @@ class TemporalRegistration:
         ``(part, n, m) -> RegistrationResult`` of the registration of frame
         ``n`` onto frame ``m`` (``m > n``).
     rejected_links : list of (part, n, m)
-        Registrations left out of eq. 6.4 (see ``max_link_disagreement``).
+        Registrations left out of eq. 6.4 (see ``max_link_disagreement``;
+        also registrations that failed: non-finite, or the part's centroid
+        landing more than :data:`MAX_CENTROID_MISS` part diameters from the
+        target part's).
+    unmeasured : list of set of str
+        Per frame, the parts whose rotation could not be measured (the part
+        is missing or too small in that frame, or no chain of accepted
+        registrations connects the frame to frame 1). They have no entry in
+        ``markers`` or ``rotations`` for that frame: nothing is reported as
+        if it were a measurement.
     """
 
     markers: list
@@ -125,6 +151,7 @@ class TemporalRegistration:
     percentile: float
     pair_results: dict = field(default_factory=dict)
     rejected_links: list = field(default_factory=list)
+    unmeasured: list = field(default_factory=list)
 
     @property
     def n_frames(self) -> int:
@@ -136,7 +163,7 @@ class TemporalRegistration:
 
     def virtual_markers(self, frame: int) -> dict[str, np.ndarray]:
         """``part -> virtual marker (3,)`` of a frame (the contract's ``markers``)."""
-        return {p: m[2].copy() for p, m in self.markers[frame].items()}
+        return {p: self.markers[frame][p][2].copy() for p in PART_NAMES if p in self.markers[frame]}
 
     def __repr__(self) -> str:
         res = list(self.pair_results.values())
@@ -144,7 +171,8 @@ class TemporalRegistration:
         it = np.mean([r.n_iterations for r in res]) if res else 0.0
         return (f"<TemporalRegistration {self.n_frames} frames, {len(self.parts)} parts, window t={self.window}, "
                 f"features {self.percentile:g}%, {len(res)} registrations ({conv} converged, "
-                f"{it:.1f} iterations on average, {len(self.rejected_links)} rejected)>")
+                f"{it:.1f} iterations on average, {len(self.rejected_links)} rejected, "
+                f"{sum(len(u) for u in self.unmeasured)} part-frames unmeasured)>")
 
 
 def _bone_alignment(d_from, d_to) -> np.ndarray:
@@ -186,15 +214,17 @@ def _solve_markers(n_frames: int, links: dict, weights: dict, first: np.ndarray,
     """Fixed point of eq. 6.4 for one part: markers (n_frames, 3, 3) with frame 0 fixed.
 
     ``links[(n, m)] = T`` maps frame-n positions into frame m (both directions
-    present). Frames without any link get ``fallback[n]`` (a 4×4 pose from
-    frame 0).
+    present). Only frames connected to frame 0 through the links are solved
+    (a component without a fixed frame would make the system singular);
+    the others get ``fallback[n]`` (a 4×4 pose from frame 0), which the
+    caller reports as unmeasured.
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.linalg import spsolve
 
     out = np.empty((n_frames, 3, 3))
     out[0] = first
-    linked = {dst for (_, dst) in links}
+    linked = _connected_to_first(n_frames, links)
     unknown = [n for n in range(1, n_frames) if n in linked]
     index = {n: i for i, n in enumerate(unknown)}
     for n in range(1, n_frames):
@@ -208,7 +238,7 @@ def _solve_markers(n_frames: int, links: dict, weights: dict, first: np.ndarray,
     W = np.zeros(len(unknown))
     a_idx, b_idx = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
     for (src, dst), T in links.items():
-        if dst not in index:
+        if dst not in index or (src != 0 and src not in index):
             continue
         i = index[dst]
         w = weights[abs(src - dst)]
@@ -220,9 +250,8 @@ def _solve_markers(n_frames: int, links: dict, weights: dict, first: np.ndarray,
             rows.append((3 * i + a_idx).ravel())
             cols.append((3 * j + b_idx).ravel())
             vals.append((-w * R).ravel())
-        else:  # frame 0 (fixed) or a frame without unknowns
-            known = first if src == 0 else first @ fallback[src][:3, :3].T + fallback[src][:3, 3]
-            rhs[3 * i:3 * i + 3] += w * (R @ known.T)
+        else:  # frame 0 (fixed)
+            rhs[3 * i:3 * i + 3] += w * (R @ first.T)
     diag = np.arange(3 * len(unknown))
     rows.append(diag)
     cols.append(diag)
@@ -236,13 +265,79 @@ def _solve_markers(n_frames: int, links: dict, weights: dict, first: np.ndarray,
     return out
 
 
+def _connected_to_first(n_frames: int, links: dict) -> set:
+    """Frames reachable from frame 0 through the links (frame 0 included)."""
+    seen, stack = {0}, [0]
+    nbrs: dict = {}
+    for (a, b) in links:
+        nbrs.setdefault(a, []).append(b)
+    while stack:
+        for b in nbrs.get(stack.pop(), ()):
+            if b not in seen:
+                seen.add(b)
+                stack.append(b)
+    return seen
+
+
+def _link_failed(res, src_points, dst_points) -> bool:
+    """A registration that diverged or carried the part away from its target."""
+    T = res.transformation
+    if not np.isfinite(T).all():
+        return True
+    c_src = src_points.mean(axis=0) @ T[:3, :3].T + T[:3, 3]
+    c_dst = dst_points.mean(axis=0)
+    diameter = float(np.linalg.norm(dst_points.max(axis=0) - dst_points.min(axis=0)))
+    return bool(np.linalg.norm(c_src - c_dst) > MAX_CENTROID_MISS * diameter)
+
+
+def _link_disagreements(links: dict, M: np.ndarray) -> dict:
+    """``(n, m) -> degrees`` between each link's rotation and the rotation of the markers' solution."""
+    out = {}
+    for (a, b), T in links.items():
+        if a >= b:
+            continue
+        if not (np.isfinite(M[a]).all() and np.isfinite(M[b]).all()):
+            out[(a, b)] = np.inf
+            continue
+        out[(a, b)] = rotation_angle_degrees(T[:3, :3] @ rigid_fit(M[a], M[b])[:3, :3].T)
+    return out
+
+
+def _worst_links(links: dict, M: np.ndarray, threshold: float) -> list:
+    """Links ``(n, m)``, ``n < m``, whose rotation is farther than ``threshold`` degrees from the markers' solution.
+
+    Largest disagreement first, at most one link per frame per round, so that
+    one bad frame does not take its good neighbours' links with it.
+    """
+    bad = sorted(((d, ab) for ab, d in _link_disagreements(links, M).items() if d > threshold), reverse=True)
+    out, used = [], set()
+    for d, (a, b) in bad:
+        if a in used or b in used:
+            continue
+        out.append((a, b))
+        used.update((a, b))
+    return out
+
+
+def _part_order(parts) -> list:
+    """Parents before children (so that a child can start from its parent's measured step)."""
+    def depth(q):
+        d = 0
+        while PARENT_PART.get(q) is not None:
+            q = PARENT_PART[q]
+            d += 1
+        return d
+    return sorted(parts, key=lambda q: (depth(q), PART_NAMES.index(q)))
+
+
 def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None, window: int = 2,
                              percentile: float = 20.0, parts=None, error: str = "normal_weighted",
                              criteria: ICPCriteria | None = None, normal_scale: float | None = None,
                              update: str | None = None, feature_masks=None,
                              max_link_disagreement: float | None = 10.0,
                              keep_skeleton_joints: bool = False,
-                             normal_smoothing: int = DEFAULT_NORMAL_SMOOTHING) -> TemporalRegistration:
+                             normal_smoothing: int = DEFAULT_NORMAL_SMOOTHING,
+                             objective_normal_smoothing: int = DEFAULT_OBJECTIVE_NORMAL_SMOOTHING) -> TemporalRegistration:
     """Register every part of every frame to the same part in frames ``n±1 ... n±t``.
 
     Parameters
@@ -275,12 +370,18 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
         Use these source vertices instead of the curvature features (e.g. a
         random selection, for comparison).
     max_link_disagreement : float or None
-        Degrees. A registration over ``k >= 2`` frames starts from the chain
-        of consecutive registrations; when it ends farther than this from that
-        start it is taken as failed and left out of eq. 6.4 (listed in
-        ``rejected_links``). ``None`` keeps every link (the thesis imposes no
-        such check; without it, windows of 8+ frames of a 9°-per-frame turn
-        break down on the benchmark heads).
+        Degrees. Outlier-link rejection: after eq. 6.4 is solved, the
+        registration that disagrees most with the solution of all the others
+        by more than this is dropped (at most one per frame per round, up to
+        :data:`MAX_REJECTION_ROUNDS` rounds) and eq. 6.4 solved again; they are
+        listed in ``rejected_links``. A registration over ``k >= 2`` frames
+        starts from the chain of consecutive ones, and also from the
+        skeleton's prediction when it ends farther than this from the chain
+        (the chain may run through one failed link). ``None`` keeps every
+        link that did not diverge (the thesis imposes no such check; without
+        it, windows of 8+ frames of a 9°-per-frame turn break down on the
+        benchmark heads). Frames that no accepted chain connects to frame 1
+        are ``unmeasured``.
     normal_smoothing : int
         Normal-smoothing iterations before eq. 6.1
         (:func:`~meshlab_filters.curvature_features.smooth_vertex_normals`);
@@ -289,6 +390,10 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
         that do not move with the part (per-step error 1.29° against 1.04° on
         the procedural body, chosen there; 0.83° against 0.61° on the MakeHuman
         body, see ``docs/benchmarks/registration.md``).
+    objective_normal_smoothing : int
+        Normal-smoothing iterations (1-ring averages) of the normals the ICP
+        uses (weights, tangent planes), needs ``faces``; 0 = the given or
+        computed vertex normals. The features always use ``normal_smoothing``.
     keep_skeleton_joints : bool
         Use the skeleton's two joints of each part as its first two markers
         in every frame (only the virtual marker comes from eq. 6.4), so that
@@ -329,6 +434,11 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
     else:
         N = [np.asarray(validate_per_vertex(nm, len(v), what="vertex normals", columns=3, name=f"frame {i}"), float)
              for i, (v, nm) in enumerate(zip(V, normals))]
+    NF = N  # normals of eq. 6.1
+    if objective_normal_smoothing:
+        if faces is None:
+            raise InvalidMeshError("objective_normal_smoothing needs faces, got None")
+        N = [smooth_vertex_normals(v, f, nm, iterations=int(objective_normal_smoothing)) for v, f, nm in zip(V, faces, NF)]
     if feature_masks is not None:
         F = [np.asarray(validate_per_vertex(m, len(v), what="feature mask", name=f"frame {i}")).astype(bool)
              for i, (v, m) in enumerate(zip(V, feature_masks))]
@@ -338,7 +448,7 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
         if faces is None:
             raise InvalidMeshError(f"percentile={p:g} needs faces to compute the curvature features (eq. 6.1)")
         C = [surface_curvature_feature(v, f, vertex_normals=nm, normal_smoothing=normal_smoothing)
-             for v, f, nm in zip(V, faces, N)]
+             for v, f, nm in zip(V, faces, NF)]
         thr = matched_feature_thresholds(C, L, percentile=p)
         F = []
         for c, lab in zip(C, L):
@@ -362,71 +472,118 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
     rejected: list = []
     if max_link_disagreement is not None and not (float(max_link_disagreement) > 0):
         raise FilterParameterError(f"max_link_disagreement: expected a positive angle in degrees or None, got {max_link_disagreement!r}")
+    unmeasured = [set() for _ in range(n_frames)]
     t0 = time.perf_counter()
-    for part in parts:
+    for part in _part_order(parts):
         pid = PART_IDS[part]
         ja, jb = MAIN_BONE[part]
         bones = [(s[ja].copy(), s[jb].copy()) for s in skeletons]
         idx = [np.flatnonzero(lab == pid) for lab in L]
         ok = [len(i) >= MIN_PART_VERTICES for i in idx]
         src = [i[F[f][i]] if len(i[F[f][i]]) >= 3 else i for f, i in enumerate(idx)]
+        parent = PARENT_PART.get(part)
+        parent_R = rotations if parent in parts else None
         links: dict = {}
-        # consecutive links first (constant-velocity twist guess), then longer links chained
+
+        def icp(n, m, init):
+            s_i, d_i = src[n], idx[m]
+            res = register_icp(V[n][s_i], N[n][s_i], V[m][d_i], N[m][d_i], init=init, error=error,
+                               criteria=criteria, normal_scale=normal_scale, update=update)
+            return res, _link_failed(res, V[n][idx[n]], V[m][d_i])
+
+        # consecutive links first, then longer links chained from them
         step_R = np.eye(3)
         for k in range(1, t + 1):
             for n in range(n_frames - k):
                 m = n + k
                 if m >= n_frames or not (ok[n] and ok[m]):
                     continue
+                parent_step = None
+                if parent_R is not None and parent in parent_R[n] and parent in parent_R[m]:
+                    parent_step = parent_R[m][parent] @ parent_R[n][parent].T
                 if k == 1:
-                    init = _predicted_transform(bones[n], bones[m], step_R)
+                    # starts: the parent's measured step (first choice), constant twist velocity, bone swing only
+                    starts = []
+                    for R0 in (parent_step, step_R, np.eye(3)):
+                        if R0 is None:
+                            continue
+                        T0 = _predicted_transform(bones[n], bones[m], R0)
+                        if all(rotation_angle_degrees(T0[:3, :3] @ S0[:3, :3].T) > 1e-6 for S0 in starts):
+                            starts.append(T0)
+                    best = None
+                    for T0 in starts:
+                        res, failed = icp(n, m, T0)
+                        if failed:
+                            continue
+                        if best is None or res.error < (1.0 - START_TIE_TOLERANCE) * best.error:
+                            best = res
+                    if best is None:
+                        rejected.append((part, n, m))
+                        pair_results[(part, n, m)] = res
+                        log.debug("%s: link %d -> %d failed from every start", part, n, m)
+                        continue
+                    res = best
+                    step_R = res.transformation[:3, :3]
                 else:
                     chain = [links.get((x, x + 1)) for x in range(n, m)]
                     init_from_chain = not any(c is None for c in chain)
-                    if not init_from_chain:
-                        init = _predicted_transform(bones[n], bones[m], np.eye(3))
-                    else:
+                    if init_from_chain:
                         init = np.eye(4)
                         for c in chain:
                             init = c @ init
-                s_i, d_i = src[n], idx[m]
-                res = register_icp(V[n][s_i], N[n][s_i], V[m][d_i], N[m][d_i], init=init, error=error,
-                                   criteria=criteria, normal_scale=normal_scale, update=update)
-                if k == 1:
-                    # the bone-only start as a second candidate guards against a wrong twist guess
-                    alt_init = _predicted_transform(bones[n], bones[m], np.eye(3))
-                    if rotation_angle_degrees(alt_init[:3, :3] @ init[:3, :3].T) > 1e-6:
-                        alt = register_icp(V[n][s_i], N[n][s_i], V[m][d_i], N[m][d_i], init=alt_init, error=error,
-                                           criteria=criteria, normal_scale=normal_scale, update=update)
-                        if alt.error < res.error:
-                            res = alt
-                    step_R = res.transformation[:3, :3]
-                elif (max_link_disagreement is not None and init_from_chain and
-                      rotation_angle_degrees(res.rotation @ init[:3, :3].T) > max_link_disagreement):
-                    # a long link that left the chained estimate far behind is a failed registration
-                    rejected.append((part, n, m))
-                    log.debug("%s: link %d -> %d rejected (%.1f° from the chained estimate)", part, n, m,
-                              rotation_angle_degrees(res.rotation @ init[:3, :3].T))
-                    pair_results[(part, n, m)] = res
-                    continue
+                    else:
+                        init = _predicted_transform(bones[n], bones[m], np.eye(3) if parent_step is None else parent_step)
+                    res, failed = icp(n, m, init)
+                    disagreement = rotation_angle_degrees(res.rotation @ init[:3, :3].T) if not failed else np.inf
+                    if init_from_chain and (failed or (max_link_disagreement is not None and
+                                                       disagreement > max_link_disagreement)):
+                        # the chain may run through one failed consecutive link: try the prediction too
+                        pred = _predicted_transform(bones[n], bones[m], np.eye(3) if parent_step is None else parent_step)
+                        alt, alt_failed = icp(n, m, pred)
+                        if not alt_failed and (failed or alt.error < (1.0 - START_TIE_TOLERANCE) * res.error):
+                            res, failed, disagreement = alt, False, 0.0
+                    if failed:
+                        rejected.append((part, n, m))
+                        log.debug("%s: link %d -> %d failed", part, n, m)
+                        pair_results[(part, n, m)] = res
+                        continue
                 pair_results[(part, n, m)] = res
                 links[(n, m)] = res.transformation
                 links[(m, n)] = _inverse(res.transformation)
         s0 = skeletons[0]
         virtual = np.asarray(s0.markers[part], float) if part in s0.markers else default_virtual_marker(s0, part)
         first = np.stack([bones[0][0], bones[0][1], virtual])
-        # fallback pose of unlinked frames: bone swing from frame 1
-        fallback = [_predicted_transform(bones[0], bones[f], np.eye(3)) for f in range(n_frames)]
-        M = _solve_markers(n_frames, links, weights, first, fallback)
+        measured = _connected_to_first(n_frames, links) if ok[0] else set()
+        # frames not connected to frame 1 are not measured: no markers, no rotation
+        fallback = [np.eye(4)] * n_frames
+        M = _solve_markers(n_frames, links, weights, first, fallback) if ok[0] else None
+        if M is not None and max_link_disagreement is not None:
+            # outlier links: the link that disagrees most with the solution of all the others is dropped
+            # (at most one per frame and round), and eq. 6.4 solved again
+            for _ in range(MAX_REJECTION_ROUNDS):
+                worst = _worst_links(links, M, max_link_disagreement)
+                if not worst:
+                    break
+                for (a, b) in worst:
+                    links.pop((a, b), None)
+                    links.pop((b, a), None)
+                    rejected.append((part, a, b))
+                M = _solve_markers(n_frames, links, weights, first, fallback)
+            measured = _connected_to_first(n_frames, links)
         for f in range(n_frames):
+            if f not in measured or not np.isfinite(M[f]).all():
+                unmeasured[f].add(part)
+                continue
             if keep_skeleton_joints:
                 M[f][0], M[f][1] = bones[f]
             markers[f][part] = M[f]
             T = rigid_fit(first, M[f])
             rotations[f][part] = T[:3, :3]
+        if any(part in u for u in unmeasured):
+            log.info("%s: rotation not measured in %d of %d frames", part, sum(part in u for u in unmeasured), n_frames)
     log.info("registered %d parts over %d frames (t=%d, %g%% features) in %.2f s", len(parts), n_frames, t, p,
              time.perf_counter() - t0)
-    return TemporalRegistration(markers, rotations, t, p, pair_results, rejected)
+    return TemporalRegistration(markers, rotations, t, p, pair_results, rejected, unmeasured)
 
 
 # ---------------------------------------------------------------------------
@@ -438,7 +595,7 @@ def _natural_key(name: str):
 def _params_record(window: int, percentile: float, error: str, normal_scale, criteria: ICPCriteria,
                    update=None, keep_skeleton_joints: bool = False,
                    normal_smoothing: int = DEFAULT_NORMAL_SMOOTHING) -> dict:
-    return {"method": "normal-weighted ICP, multi-temporal (thesis 6.3)", "version": 2,
+    return {"method": "normal-weighted ICP, multi-temporal (thesis 6.3)", "version": 3,
             "max_link_disagreement": 10.0, "keep_skeleton_joints": bool(keep_skeleton_joints),
             "normal_smoothing": int(normal_smoothing), "window": int(window),
             "features": float(percentile), "error": error, "update": update,
@@ -514,13 +671,19 @@ def register_tracked_folder(out_dir, *, window: int = 2, percentile: float = 20.
         Fc.append(data.faces)
         L.append(np.rint(data.vertex_quality).astype(np.int64))
     reg = register_parts_over_time(V, None, L, skeletons, faces=Fc, window=window, percentile=percentile,
-                                   parts=parts, error=error, criteria=criteria, normal_scale=normal_scale, update=update)
+                                   parts=parts, error=error, criteria=criteria, normal_scale=normal_scale, update=update,
+                                   keep_skeleton_joints=keep_skeleton_joints, normal_smoothing=normal_smoothing)
     written = 0
     for f, (s, sk) in enumerate(zip(stems, skeletons)):
         if done[f] and not force:
             continue
         sk.markers = reg.virtual_markers(f)
-        sk.rotations = {p: R.copy() for p, R in reg.rotations[f].items()}
+        sk.rotations = {p: reg.rotations[f][p].copy() for p in PART_NAMES if p in reg.rotations[f]}
+        # parts whose rotation could not be measured are said so, not written as identity
+        if reg.unmeasured[f]:
+            sk.extra[UNMEASURED_KEY] = sorted(reg.unmeasured[f], key=PART_NAMES.index)
+        else:
+            sk.extra.pop(UNMEASURED_KEY, None)
         sk.extra[REGISTRATION_KEY] = json.loads(json.dumps(record))
         write_skeleton(sk_dir / f"{s}.json", sk)
         written += 1
@@ -529,6 +692,8 @@ def register_tracked_folder(out_dir, *, window: int = 2, percentile: float = 20.
                "seconds": round(time.perf_counter() - t0, 3),
                "registrations": len(res),
                "mean_iterations": float(np.mean([r.n_iterations for r in res])) if res else 0.0,
-               "converged": int(sum(r.converged for r in res))}
+               "converged": int(sum(r.converged for r in res)),
+               "rejected_links": len(reg.rejected_links),
+               "unmeasured_part_frames": int(sum(len(u) for u in reg.unmeasured))}
     log.info("%s: registration written for %d of %d frames", out, written, len(stems))
     return summary

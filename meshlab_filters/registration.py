@@ -11,10 +11,15 @@ Each iteration finds, for every (transformed) source point, its nearest
 target point with a KD-tree (:class:`scipy.spatial.cKDTree`; optionally
 nearest in position *and* normal), evaluates the disparity of the chosen
 error, and computes the rigid update in closed form: ``update="svd"``, the
-SVD solution of Besl & McKay / Arun (default of ``"point_to_point"``), or
+SVD solution of Besl & McKay / Arun (default of ``"point_to_point"``),
 ``update="point_to_plane"``, the linearised least-squares step of Chen &
-Medioni (default of the two other errors; see :func:`register_icp` for the
-measured reason). The errors are
+Medioni (default of ``"point_to_plane"``), or ``update="symmetric"``, the
+same step on the symmetric objective of Rusinkiewicz (residuals along
+``n_i + n_j``; default of ``"normal_weighted"``; see :func:`register_icp`
+for the measured reasons). The linearised steps are solved about the
+source centroid with a truncated eigen-decomposition and a bounded step, so
+that a flat or round part does not slide off to infinity along a direction
+the pairs do not constrain. The errors are
 
 - ``"point_to_point"``  (eq. 6.2): ``sum_i min_j |p_i - p_j|``
 - ``"normal_weighted"`` (eq. 6.3): ``sum_i (1 - n_i . n_j) min_j |p_i - p_j|``
@@ -37,6 +42,8 @@ References
    two 3-D point sets", IEEE TPAMI 9(5), 1987.
 .. [3] Y. Chen and G. Medioni, "Object modelling by registration of multiple
    range images", Image and Vision Computing 10(3), 1992.
+.. [5] S. Rusinkiewicz, "A symmetric objective function for ICP", ACM
+   Transactions on Graphics 38(4), 2019.
 .. [4] N. S. Lee, "Structural and Temporal Analysis for Time-Varying-Meshes",
    Master's thesis, University of Tokyo, 2008, section 6.2 (eqs. 6.2, 6.3).
 """
@@ -60,7 +67,7 @@ __all__ = ["ERRORS", "UPDATES", "ICPCriteria", "RegistrationResult", "register_i
 #: Error (disparity) definitions accepted by :func:`register_icp`.
 ERRORS = ("normal_weighted", "point_to_point", "point_to_plane")
 #: Rigid-update rules accepted by :func:`register_icp`.
-UPDATES = ("svd", "point_to_plane")
+UPDATES = ("svd", "point_to_plane", "symmetric")
 
 
 @dataclass(frozen=True)
@@ -76,8 +83,10 @@ class ICPCriteria:
         The "disparity stabilised" stop of the thesis: the loop stops (and
         ``converged = True``) as soon as the error of the current pose differs
         from the error of the previous pose by at most
-        ``relative_error_change * previous error``. ``0`` disables it (then
-        only an exactly repeated error, or ``max_iterations``, stops the loop).
+        ``relative_error_change * previous error`` (or from one of the two
+        poses before it: the correspondences may cycle between two or three
+        sets, :data:`CYCLE_LENGTH`). ``0`` disables it (then only an exactly
+        repeated error, or ``max_iterations``, stops the loop).
     """
 
     max_iterations: int = 50
@@ -228,25 +237,70 @@ def _rotation_from_vector(w) -> np.ndarray:
     return np.eye(3) + math.sin(theta) * K + (1 - math.cos(theta)) * (K @ K)
 
 
+#: Largest rotation (radians) and translation (in source diameters) of one ICP update.
+MAX_STEP_ROTATION = math.radians(30.0)
+MAX_STEP_TRANSLATION = 0.5
+#: The disparity-stabilised stop also accepts an error equal to one of this many previous ones (a cycle).
+CYCLE_LENGTH = 3
+#: Directions of the point-to-plane normal equations weaker than this fraction of the strongest are not moved.
+DEGENERATE_EIGENVALUE = 1e-6
+
+
 def _point_to_plane_step(P, Q, NQ, weights=None) -> np.ndarray:
-    """Linearised (weighted) point-to-plane update (Chen & Medioni 1992)."""
+    """Linearised (weighted) point-to-plane update (Chen & Medioni 1992).
+
+    Solved about the centroid of ``P`` in units of its RMS radius, with a
+    truncated eigen-decomposition of the 6×6 normal equations: a direction the
+    pairs do not constrain (a flat or round part sliding in itself) is left
+    where it is instead of being sent to infinity by a near-singular solve;
+    one update is at most :data:`MAX_STEP_ROTATION` and
+    :data:`MAX_STEP_TRANSLATION` source diameters.
+    """
+    c = P.mean(axis=0)
+    Pc = P - c
+    s = float(np.sqrt(np.mean(np.einsum("ij,ij->i", Pc, Pc))))
+    if not s > 0:
+        return np.eye(4)
+    Pc = Pc / s
     A = np.empty((len(P), 6))
-    A[:, 0] = P[:, 1] * NQ[:, 2] - P[:, 2] * NQ[:, 1]
-    A[:, 1] = P[:, 2] * NQ[:, 0] - P[:, 0] * NQ[:, 2]
-    A[:, 2] = P[:, 0] * NQ[:, 1] - P[:, 1] * NQ[:, 0]
+    A[:, 0] = Pc[:, 1] * NQ[:, 2] - Pc[:, 2] * NQ[:, 1]
+    A[:, 1] = Pc[:, 2] * NQ[:, 0] - Pc[:, 0] * NQ[:, 2]
+    A[:, 2] = Pc[:, 0] * NQ[:, 1] - Pc[:, 1] * NQ[:, 0]
     A[:, 3:] = NQ
-    b = -np.einsum("ij,ij->i", P - Q, NQ)
+    b = -np.einsum("ij,ij->i", P - Q, NQ) / s
     Aw = A if weights is None else A * weights[:, None]
     AtA = Aw.T @ A
     Atb = Aw.T @ b
-    try:
-        x = np.linalg.solve(AtA, Atb)
-    except np.linalg.LinAlgError:
-        x = np.linalg.lstsq(A, b, rcond=None)[0]
+    if not (np.isfinite(AtA).all() and np.isfinite(Atb).all()):
+        return np.eye(4)
+    lam, U = np.linalg.eigh(AtA)
+    top = float(lam[-1])
+    if not top > 0:
+        return np.eye(4)
+    keep = lam > DEGENERATE_EIGENVALUE * top
+    x = U[:, keep] @ ((U[:, keep].T @ Atb) / lam[keep])
+    w, tau = x[:3], x[3:] * s
+    angle = float(np.linalg.norm(w))
+    if angle > MAX_STEP_ROTATION:
+        w = w * (MAX_STEP_ROTATION / angle)
+    limit = MAX_STEP_TRANSLATION * 2.0 * s
+    shift = float(np.linalg.norm(tau))
+    if shift > limit:
+        tau = tau * (limit / shift)
+    R = _rotation_from_vector(w)
     T = np.eye(4)
-    T[:3, :3] = _rotation_from_vector(x[:3])
-    T[:3, 3] = x[3:]
+    T[:3, :3] = R
+    T[:3, 3] = c + tau - R @ c
     return T
+
+
+def _symmetric_normals(N, NQ) -> np.ndarray:
+    """Normals of the symmetric point-to-plane objective: ``(n_i + n_j) / |n_i + n_j|`` (Rusinkiewicz 2019)."""
+    m = N + NQ
+    length = np.linalg.norm(m, axis=1, keepdims=True)
+    out = NQ.copy()
+    np.divide(m, length, out=out, where=length > 1e-9)
+    return out
 
 
 def _check_normals(normals, n, what):
@@ -308,14 +362,16 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
         along round shapes), otherwise 0 (with the point-to-plane update the
         normal term brought no accuracy on the benchmark heads and doubles the
         search time).
-    update : {"svd", "point_to_plane"}, optional
+    update : {"svd", "point_to_plane", "symmetric"}, optional
         The closed-form rigid step from the current pairs. ``"svd"``: the
         least-squares rigid fit of Besl & McKay / Arun (weighted by
         ``max(n_i . n_j, 0)`` for ``"normal_weighted"``). ``"point_to_plane"``:
         the linearised least-squares step of Chen & Medioni on the target's
-        tangent planes (same weights). Default: ``"svd"`` for
-        ``"point_to_point"``, ``"point_to_plane"`` otherwise (``error=
-        "point_to_plane"`` requires it).
+        tangent planes (same weights). ``"symmetric"``: the same step with the
+        residuals along ``(n_i + n_j) / |n_i + n_j|`` (Rusinkiewicz 2019;
+        needs source normals). Default: ``"svd"`` for ``"point_to_point"``,
+        ``"symmetric"`` for ``"normal_weighted"``, ``"point_to_plane"`` for
+        ``"point_to_plane"`` (which needs a linearised step).
 
     Returns
     -------
@@ -334,12 +390,14 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
     of that pose, the stop test, then the rigid update. The error of eq. 6.3
     is evaluated on the chosen pairs, ``sum (1 - n_i . n_j) |p_i - q_j|``.
 
-    Why the default update of ``"normal_weighted"`` is the point-to-plane
-    step: on visual-hull heads turning 9° per frame the SVD step stops in a
-    local minimum of the sliding rotation (about 3.6° mean error per step from
+    Why the default update of ``"normal_weighted"`` is a linearised step: on
+    visual-hull heads turning 9° per frame the SVD step stops in a local
+    minimum of the sliding rotation (about 3.6° mean error per step from
     identity, against 1.2° with the point-to-plane step on the same 20 %
-    features); see ``docs/benchmarks/registration.md``. The thesis' SVD
-    variant is ``update="svd"``.
+    features). The symmetric variant of that step lowers the error again
+    (procedural body, 20 % features: 0.96° against 1.02° per pair); see
+    ``docs/benchmarks/registration.md``. The thesis' SVD variant is
+    ``update="svd"``.
 
     References
     ----------
@@ -349,11 +407,11 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
     if error not in ERRORS:
         raise FilterParameterError(f"error: expected one of {', '.join(ERRORS)}, got {error!r}")
     if update is None:
-        update = "svd" if error == "point_to_point" else "point_to_plane"
+        update = {"point_to_point": "svd", "normal_weighted": "symmetric"}.get(error, "point_to_plane")
     if update not in UPDATES:
         raise FilterParameterError(f"update: expected one of {', '.join(UPDATES)}, got {update!r}")
-    if error == "point_to_plane" and update != "point_to_plane":
-        raise FilterParameterError("error='point_to_plane' needs update='point_to_plane'")
+    if error == "point_to_plane" and update == "svd":
+        raise FilterParameterError("error='point_to_plane' needs update='point_to_plane' or 'symmetric'")
     criteria = ICPCriteria() if criteria is None else criteria
     if not isinstance(criteria, ICPCriteria):
         raise FilterParameterError(f"criteria: expected an ICPCriteria, got {type(criteria).__name__}")
@@ -369,8 +427,8 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
         raise FilterParameterError(f"normal_scale: expected a finite number >= 0, got {normal_scale!r}")
     P0 = validate_points(source_points, what="source points", name="source")
     Q = validate_points(target_points, what="target points", name="target")
-    need_src_n = error == "normal_weighted" or normal_scale > 0
-    need_tgt_n = need_src_n or update == "point_to_plane"
+    need_src_n = error == "normal_weighted" or normal_scale > 0 or update == "symmetric"
+    need_tgt_n = need_src_n or update != "svd"
     if need_src_n and source_normals is None:
         raise InvalidMeshError(f"error={error!r} with normal_scale={normal_scale:g} needs source normals, got None")
     if need_tgt_n and target_normals is None:
@@ -401,32 +459,36 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
             P, d, j = P[ok], d[ok], j[ok]
             N = None if N is None else N[ok]
         if error == "point_to_point":
-            return P, d, j, None, float(d.sum())
+            return P, N, d, j, None, float(d.sum())
         if error == "normal_weighted":
             dots = np.einsum("ij,ij->i", N, NQ[j])
-            return P, d, j, np.maximum(dots, 0.0), float((np.maximum(1.0 - dots, 0.0) * d).sum())
-        return P, d, j, None, float(np.abs(np.einsum("ij,ij->i", P - Q[j], NQ[j])).sum())
+            return P, N, d, j, np.maximum(dots, 0.0), float((np.maximum(1.0 - dots, 0.0) * d).sum())
+        return P, N, d, j, None, float(np.abs(np.einsum("ij,ij->i", P - Q[j], NQ[j])).sum())
 
-    prev = None
+    history: list = []  # errors of the previous poses, newest last
     converged = False
     iterations = 0
     state = evaluate(T)
     while True:
-        P, d, j, w, e = state
-        if prev is not None and abs(prev - e) <= criteria.relative_error_change * prev:
+        P, N, d, j, w, e = state
+        # stabilised: the error repeats that of the previous pose, or (a two- or three-pose cycle of the
+        # correspondences, seen with the symmetric step) of one of the two before it
+        if any(abs(h - e) <= criteria.relative_error_change * h for h in history[-CYCLE_LENGTH:]):
             converged = True
             break
         if iterations >= criteria.max_iterations or len(d) < 3:
             break
         if update == "point_to_plane":
             dT = _point_to_plane_step(P, Q[j], NQ[j], w)
+        elif update == "symmetric":
+            dT = _point_to_plane_step(P, Q[j], _symmetric_normals(N, NQ[j]), w)
         else:
             dT = rigid_fit(P, Q[j], w)
         T = dT @ T
         iterations += 1
-        prev = e
+        history.append(e)
         state = evaluate(T)
-    P, d, j, w, e = state
+    P, N, d, j, w, e = state
     n_in = len(d)
     if n_in < 3:
         log.warning("ICP: only %d correspondences within %g; registration left at its last pose", n_in, dmax)

@@ -205,3 +205,68 @@ def test_keep_skeleton_joints_uses_the_tracked_bone(sequence):
         assert np.allclose(reg.markers[k]["head"][0], S[k]["neck"]) and np.allclose(reg.markers[k]["head"][1], S[k]["head_top"])
     actual, rel = errors_against(reg, R[:6])
     assert actual.max() < 3.0
+
+
+def test_a_part_missing_in_a_frame_is_unmeasured_not_identity(sequence):
+    V, F, L, S, R = sequence
+    n = 8
+    L2 = [lab.copy() for lab in L[:n]]
+    L2[4][:] = 0                                  # the head is lost in frame 5
+    reg = register_parts_over_time(V[:n], None, L2, S[:n], faces=F[:n], window=1, parts=["head"])
+    # with t = 1 nothing connects frames 5.. to frame 1: unmeasured, and no rotation or marker is written
+    for k in range(n):
+        assert ("head" in reg.unmeasured[k]) == (k >= 4)
+        assert ("head" in reg.rotations[k]) == (k < 4)
+        assert ("head" in reg.markers[k]) == (k < 4)
+    # with t = 2 the links 4 -> 6 bridge the gap: only frame 5 is unmeasured, the others stay accurate
+    reg2 = register_parts_over_time(V[:n], None, L2, S[:n], faces=F[:n], window=2, parts=["head"])
+    assert [k for k in range(n) if "head" in reg2.unmeasured[k]] == [4]
+    for k in range(n):
+        if k != 4:
+            assert rotation_angle_degrees(reg2.rotations[k]["head"] @ R[k].T) < 3.0
+    assert "unmeasured" in repr(reg2)
+
+
+def test_tracked_folder_says_which_rotations_are_unmeasured(tmp_path, sequence):
+    from meshlab_filters import adapter
+    from meshlab_filters.mesh_data import MeshData
+    from meshlab_filters.register_parts_over_time import UNMEASURED_KEY
+
+    V, F, L, S, R = sequence
+    n = 5
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "skeletons").mkdir()
+    for k in range(n):
+        q = L[k].astype(float) * (0 if k == 3 else 1)     # head lost in frame 4
+        adapter.save_mesh(tmp_path / "meshes" / f"f{k}.ply", MeshData(V[k], F[k], vertex_quality=q))
+        write_skeleton(tmp_path / "skeletons" / f"f{k}.json", S[k])
+    register_tracked_folder(tmp_path, window=1, parts=["head"])
+    for k in range(n):
+        sk = read_skeleton(tmp_path / "skeletons" / f"f{k}.json")
+        assert ("head" in sk.rotations) == (k < 3)
+        assert (sk.extra.get(UNMEASURED_KEY) == ["head"]) == (k >= 3)
+
+
+def test_tracked_folder_passes_every_option_on(tmp_path, sequence):
+    """--normal-smoothing and --keep-skeleton-joints reach the registration (they were recorded but not used)."""
+    from meshlab_filters import adapter
+    from meshlab_filters.mesh_data import MeshData
+
+    V, F, L, S, R = sequence
+    n = 4
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "skeletons").mkdir()
+    for k in range(n):
+        adapter.save_mesh(tmp_path / "meshes" / f"f{k}.ply", MeshData(V[k], F[k], vertex_quality=L[k].astype(float)))
+        write_skeleton(tmp_path / "skeletons" / f"f{k}.json", S[k])
+    register_tracked_folder(tmp_path, window=1, parts=["head"], normal_smoothing=0, keep_skeleton_joints=True)
+    frames = [adapter.load_mesh(tmp_path / "meshes" / f"f{k}.ply") for k in range(n)]
+    direct = register_parts_over_time([d.vertices for d in frames], None, [np.rint(d.vertex_quality).astype(int) for d in frames],
+                                      S[:n], faces=[d.faces for d in frames], window=1, parts=["head"],
+                                      normal_smoothing=0, keep_skeleton_joints=True)
+    default = register_parts_over_time([d.vertices for d in frames], None, [np.rint(d.vertex_quality).astype(int) for d in frames],
+                                       S[:n], faces=[d.faces for d in frames], window=1, parts=["head"])
+    for k in range(1, n):
+        written = read_skeleton(tmp_path / "skeletons" / f"f{k}.json").rotations["head"]
+        assert np.allclose(written, direct.rotations[k]["head"], atol=1e-9)
+    assert any(not np.allclose(direct.rotations[k]["head"], default.rotations[k]["head"], atol=1e-6) for k in range(1, n))

@@ -241,3 +241,42 @@ def test_known_transform_recovered_on_a_body_part(synthetic_head, deg, shift):
     assert angle_error(res.transformation, T) < 0.3
     # the part lands where it should (translation alone depends on the lever arm from the origin)
     assert np.abs(apply_transform(res.transformation, v) - apply_transform(T, v)).max() < 2e-3
+
+
+def test_degenerate_flat_part_does_not_diverge():
+    """A nearly flat patch leaves its in-plane motion unconstrained: the update must not fly off."""
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(-0.05, 0.05, size=(300, 2))
+    P = np.c_[xy, 1e-6 * rng.normal(size=300)]
+    N = np.tile([0.0, 0.0, 1.0], (300, 1)) + 1e-7 * rng.normal(size=(300, 3))
+    Q = P + [0.002, 0.001, 0.003]
+    res = register_icp(P, N, Q, N, error="point_to_plane")
+    assert np.isfinite(res.transformation).all()
+    assert np.linalg.norm(res.translation) < 0.1              # the patch's own size
+    assert abs(res.translation[2] - 0.003) < 1e-4             # the constrained direction is still recovered
+    assert res.rotation_angle < 5.0
+
+
+@pytest.mark.parametrize("update", ["symmetric", "point_to_plane"])
+def test_symmetric_and_point_to_plane_steps_recover_a_known_transform(update):
+    v, f = head(1500, seed=1)
+    v2, f2 = head(1700, seed=2)
+    n, sel = features(v, f)
+    T = rigid([12, -4, 5], [0.01, -0.005, 0.002])
+    n2 = compute_vertex_normals(v2, f2) @ T[:3, :3].T
+    res = register_icp(v[sel], n[sel], apply_transform(T, v2), n2, update=update)
+    assert res.converged
+    assert angle_error(res.transformation, T) < 1.0
+    assert np.linalg.norm(res.translation - T[:3, 3]) < 2e-3
+
+
+def test_symmetric_step_is_the_default_of_the_normal_weighted_error():
+    v, f = head(800, seed=1)
+    n, sel = features(v, f)
+    T = rigid([8, 0, 0], [0, 0, 0])
+    args = (v[sel], n[sel], apply_transform(T, v), n @ T[:3, :3].T)
+    a = register_icp(*args)
+    b = register_icp(*args, update="symmetric")
+    assert np.array_equal(a.transformation, b.transformation)
+    with pytest.raises(InvalidMeshError):
+        register_icp(v[sel], None, v, n, error="point_to_plane", update="symmetric")
