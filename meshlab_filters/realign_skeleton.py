@@ -24,9 +24,15 @@ bone sits in its segment, with the bone lengths of the subject fixed:
   body are fitted separately, and the shoulders limited in how far they may
   move from the previous frame relative to the neck.
 
+A hand or foot whose segment touches a part it is not joined to (a hand pressed
+into a thigh) can be made to follow its parent bone (``follow_parent``): it
+keeps its reference angle to the realigned forearm or lower leg instead of
+aiming at a segment that is unreliable.
+
 Not implemented: the geodesic-band skeleton extraction of fused regions
-(section 4.3.1); fused regions are handled by the near-bone window above and by
-the trust region of :func:`meshlab_filters.track_sequence.track_frame`.
+(section 4.3.1); fused regions are handled by the near-bone window above, by
+``follow_parent`` and by the trust region of
+:func:`meshlab_filters.track_sequence.track_frame`.
 
 References
 ----------
@@ -63,6 +69,13 @@ CHAIN_BONES: dict[str, tuple[str, str]] = {
     "r_upper_arm": ("r_shoulder", "r_elbow"), "r_lower_arm": ("r_elbow", "r_wrist"),
     "l_upper_leg": ("l_hip", "l_knee"), "l_lower_leg": ("l_knee", "l_ankle"),
     "r_upper_leg": ("r_hip", "r_knee"), "r_lower_leg": ("r_knee", "r_ankle"),
+}
+
+
+#: ``part -> (grandparent joint, parent joint)``: the parent bone of a hand or a foot.
+_PARENT_BONE: dict[str, tuple[str, str]] = {
+    "l_hand": ("l_elbow", "l_wrist"), "r_hand": ("r_elbow", "r_wrist"),
+    "l_foot": ("l_knee", "l_ankle"), "r_foot": ("r_knee", "r_ankle"),
 }
 
 
@@ -277,7 +290,8 @@ class RealignmentResult:
 def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: RealignmentReference | None = None,
                      previous: Skeleton | None = None, vertex_areas=None, max_shoulder_step: float = 0.04,
                      min_vertices: int = 10, iterations: int = 12, whole_mesh_trunk: bool = True,
-                     max_bone_turn: float = np.radians(25.0), window: Skeleton | None = None) -> RealignmentResult:
+                     max_bone_turn: float = np.radians(25.0), window: Skeleton | None = None,
+                     follow_parent=()) -> RealignmentResult:
     """Realign ``skeleton`` to the segmentation ``labels`` of a frame.
 
     Parameters
@@ -315,6 +329,11 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
         Fit the chest and body templates to the whole mesh (trimmed ICP) rather
         than to their own segments, so that a torso cut up by limbs lying
         against it (fused regions) still anchors the skeleton.
+    follow_parent : iterable of str
+        Hands or feet whose segment is unreliable (fused with a limb or the
+        trunk they are not joined to, e.g. a hand pressed into a thigh): their
+        bone is not aimed at the segment but keeps its reference angle to the
+        realigned parent bone (the forearm or the lower leg).
 
     Returns
     -------
@@ -365,10 +384,19 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
     def apply(R, t, joint):
         return R @ ref.joints[J[joint]] + t
 
+    follow = {p for p in follow_parent if p in _PARENT_BONE}
+
     def aim(part, parent, child, Rp):
         seg = segment[part]
         base = out[J[parent]]
         length = L[(parent, child)]
+        if part in follow:
+            gp = _PARENT_BONE[part][0]
+            # the reference angle between the parent bone and this bone, carried by the realigned parent
+            R = _rotation_between(ref[parent] - ref[gp], out[J[parent]] - out[J[gp]])
+            d = R @ (ref[child] - ref[parent])
+            out[J[child]] = base + length * d / np.linalg.norm(d)
+            return
         r = reference.radii.get(part)
         if r is not None and len(seg) >= min_vertices:
             wj = cur if window is None else window.joints

@@ -16,7 +16,9 @@ body model, given a :class:`~meshlab_filters.skeleton.Skeleton` of the frame:
    tree but whose patches touch (left arm against right arm, arm against leg,
    arm against head) mark a fused region; the fused subparts are decomposed
    together into their parts so that no segment is lost (section 4.2.3,
-   Fig. 4.7);
+   Fig. 4.7); a part that still ends up with no vertex (a hand sunk into a
+   thigh, which no inward ray reaches) gets the surface nearest its bone
+   (:func:`restore_lost_parts`);
 5. optional colour refinement: per-part RGB histograms learnt on earlier frames
    decide boundary vertices whose neighbours carry illegitimate labels
    (section 4.2.4).
@@ -39,7 +41,7 @@ from scipy.sparse.csgraph import connected_components
 
 from .body_model import (BONE_JOINT_INDICES, BONE_PART_IDS, N_PARTS, PART_IDS, PART_NAMES,
                          SUBPART_OF, SUBPARTS, UNASSIGNED, parts_adjacent)
-from .errors import InvalidMeshError
+from .errors import FilterParameterError, InvalidMeshError
 from .skeleton import Skeleton
 from .validation import validate_mesh, validate_per_vertex
 
@@ -449,6 +451,74 @@ def fused_groups(pairs) -> np.ndarray:
     return group
 
 
+def restore_lost_parts(labels: np.ndarray, vertices, skeleton: Skeleton, topology: MeshTopology, *,
+                       plain_distances: np.ndarray | None = None,
+                       min_vertices: int = 3) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Give every part that lost all its vertices the surface nearest its bone (no segment is lost).
+
+    A hand pressed into a thigh sinks into the visual hull: no surface normal
+    looks inward at its bone, so the inward-ray labelling gives it no vertex
+    at all (section 4.2.3: "no segment should be lost"). For every such part,
+    the vertices whose nearest bone (plain point-to-segment distance, no
+    inward-ray test) is one of the part's bones are taken; when there are
+    fewer than ``min_vertices``, the ``max(min_vertices, n // 1000)`` vertices
+    nearest the part's bones. Of these, the largest connected patch becomes
+    the part; vertices whose removal would make another part vanish are left
+    alone.
+
+    Parameters
+    ----------
+    labels : (n,) ndarray of int64
+        Part ids (1..15).
+    vertices : (n, 3) array_like of float
+    skeleton : Skeleton
+    topology : MeshTopology
+    plain_distances : (n, 15) ndarray of float64, optional
+        :func:`part_distances` without inward rays (computed when needed).
+    min_vertices : int
+
+    Returns
+    -------
+    labels : (n,) ndarray of int64
+    restored : tuple of str
+        Names of the parts given back their surface.
+
+    References
+    ----------
+    .. [1] Lee 2008, section 4.2.3 and Fig. 4.7.
+    """
+    lab = np.asarray(labels, np.int64).copy()
+    present = np.bincount(lab, minlength=N_PARTS + 1) > 0
+    lost = [i for i in range(1, N_PARTS + 1) if not present[i]]
+    if not lost:
+        return lab, ()
+    v = np.asarray(vertices, np.float64)
+    if plain_distances is None:
+        plain_distances = part_distances(vertex_bone_distances(v, skeleton, inward_rays=False))
+    nearest = plain_distances.argmin(axis=1) + 1
+    restored = []
+    n = len(lab)
+    for p in lost:
+        cand = nearest == p
+        if cand.sum() < min_vertices:
+            k = min(n, max(min_vertices, n // 1000))
+            cand = np.zeros(n, bool)
+            cand[np.argpartition(plain_distances[:, p - 1], k - 1)[:k]] = True
+        # never empty another part: drop the candidates of a part they would take entirely
+        total = np.bincount(lab, minlength=N_PARTS + 1)
+        taken = np.bincount(lab[cand], minlength=N_PARTS + 1)
+        cand &= ~(taken == total)[lab]
+        if not cand.any():
+            continue
+        count, comp = label_patches(cand.astype(np.int64), topology)
+        area = np.bincount(comp[cand], weights=topology.vertex_areas[cand], minlength=count)
+        lab[comp == int(area.argmax())] = p
+        restored.append(PART_NAMES[p - 1])
+    if restored:
+        log.info("parts lost by the labelling, restored from their bones: %s", ", ".join(restored))
+    return lab, tuple(restored)
+
+
 # ---------------------------------------------------------------------------
 # 4.2.4 colour refinement
 @dataclass(eq=False)
@@ -572,6 +642,9 @@ class SegmentationResult:
         Vertices unassigned by the filtering and relabelled from neighbours.
     n_color_changed : int
         Vertices changed by the colour refinement.
+    restored_parts : tuple of str
+        Parts the labelling left without a vertex, given the surface nearest
+        their bone (:func:`restore_lost_parts`).
     """
 
     labels: np.ndarray
@@ -581,6 +654,7 @@ class SegmentationResult:
     total_area: float
     n_relabelled: int = 0
     n_color_changed: int = 0
+    restored_parts: tuple = ()
 
     @property
     def area_ratios(self) -> dict[str, float]:
@@ -604,7 +678,8 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
                         inward_rays: bool = True, hierarchy: bool = True, filtering: bool = True,
                         intersections: bool = True, vertex_colors=None, color_model: ColorModel | None = None,
                         min_contact_edges: int = 3, min_patch_ratio: float = 0.2,
-                        inward_cosine: float = 0.65) -> SegmentationResult:
+                        inward_cosine: float = 0.65, keep_every_part: bool = True,
+                        fused_regions=None) -> SegmentationResult:
     """Segment one frame into the 15 parts of the body model, given its skeleton.
 
     Parameters
@@ -636,6 +711,14 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
     min_patch_ratio : float
         Filtering keeps, besides a label's largest patch, patches at least this
         fraction of it (see :func:`keep_largest_patches`; 1.0 = thesis rule).
+    keep_every_part : bool
+        A part left without any vertex gets the surface nearest its bone
+        (:func:`restore_lost_parts`), so that no segment is lost.
+    fused_regions : sequence of sequence of str, optional
+        Subpart groups known to be fused (e.g. found by an earlier
+        segmentation of the same frame with the half-space inward test, which
+        sees a hand pressed into a thigh that the narrow cone does not); they
+        are decomposed together in addition to the fused regions detected here.
 
     Returns
     -------
@@ -670,6 +753,13 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
         if intersections:
             pairs = fused_subpart_pairs(keep_largest_patches(sub, topology) if filtering else sub, topology,
                                         min_contact_edges=min_contact_edges)
+            for g in fused_regions or ():
+                g = tuple(g)
+                unknown = [x for x in g if x not in SUBPART_IDS]
+                if unknown:
+                    raise FilterParameterError(f"unknown subpart(s) {unknown} in fused_regions; "
+                                     f"expected names of {SUBPART_NAMES}")
+                pairs = list(pairs) + [(g[0], x) for x in g[1:]]
             groups = fused_groups(pairs)
             for gid in np.unique(groups[1:]):
                 members = tuple(SUBPART_NAMES[i - 1] for i in np.flatnonzero(groups == gid) if i > 0)
@@ -703,6 +793,10 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
             src = pdist if allowed is None else np.where(allowed[:, 1:], pdist, np.inf)
             labels[left] = src[left].argmin(axis=1) + 1
 
+    restored: tuple[str, ...] = ()
+    if keep_every_part:
+        labels, restored = restore_lost_parts(labels, v, skeleton, topology)
+
     n_color = 0
     if color_model is not None and vertex_colors is not None and color_model.n_frames > 0:
         cols = validate_per_vertex(np.asarray(vertex_colors, np.float64)[:, :3], n, what="vertex colours", columns=3)
@@ -710,7 +804,7 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
 
     areas = np.bincount(labels, weights=topology.vertex_areas, minlength=N_PARTS + 1)
     result = SegmentationResult(labels.astype(np.int64), SUBPART_OF_PART_ID[labels], tuple(fused), areas,
-                                topology.total_area, n_relabelled, n_color)
+                                topology.total_area, n_relabelled, n_color, restored)
     if result.missing_parts:
         log.info("segmentation lost parts: %s", ", ".join(result.missing_parts))
     return result
@@ -738,5 +832,5 @@ def part_colors(labels) -> np.ndarray:
 
 
 __all__ = ["MeshTopology", "mesh_topology", "vertex_bone_distances", "part_distances", "keep_largest_patches",
-           "relabel_from_neighbours", "fused_subpart_pairs", "ColorModel", "refine_by_color", "SegmentationResult",
-           "segment_by_skeleton", "nearest_bone_labels", "part_colors", "SUBPART_NAMES", "SUBPART_IDS", "PART_IDS"]
+           "relabel_from_neighbours", "fused_subpart_pairs", "restore_lost_parts", "ColorModel", "refine_by_color",
+           "SegmentationResult", "segment_by_skeleton", "nearest_bone_labels", "part_colors", "SUBPART_NAMES", "SUBPART_IDS", "PART_IDS"]

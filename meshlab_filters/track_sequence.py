@@ -34,8 +34,8 @@ from .check_frame import check_frame, check_sequence, check_skeleton_fits
 from .body_model import PART_NAMES
 from .predict_motion import PREDICTORS, predict_skeleton
 from .realign_skeleton import RealignmentReference, realign_skeleton, realignment_reference
-from .segment_by_skeleton import (ColorModel, MeshTopology, SegmentationResult, mesh_topology, part_colors,
-                                  segment_by_skeleton)
+from .segment_by_skeleton import (PART_ADJACENCY, ColorModel, MeshTopology, SegmentationResult, mesh_topology,
+                                  part_colors, segment_by_skeleton)
 from .skeleton import Skeleton
 from .validation import validate_mesh
 
@@ -75,11 +75,16 @@ class FrameTrackingResult:
                 f"converged={self.converged}, {self.segmentation!r}>")
 
 
+#: Inward cone of the segmentations made during the recursion (see :func:`track_frame`).
+REALIGNMENT_INWARD_COSINE = 0.35
+
+
 def track_frame(vertices, faces, skeleton: Skeleton, *, reference: RealignmentReference | None = None,
                 previous: Skeleton | None = None, topology: MeshTopology | None = None, max_iterations: int = 8,
                 tolerance: float = 0.002, vertex_colors=None, color_model: ColorModel | None = None,
                 realign: bool = True, fused_iterations: int = 2, fused_max_correction: float = 0.04,
-                realignment_inward_cosine: float = 0.0, **segmentation_options) -> FrameTrackingResult:
+                realignment_inward_cosine: float = REALIGNMENT_INWARD_COSINE,
+                follow_fused_extremities: bool = False, **segmentation_options) -> FrameTrackingResult:
     """Segment one frame and realign its skeleton, recursively (thesis Fig. 4.9).
 
     Parameters
@@ -109,8 +114,17 @@ def track_frame(vertices, faces, skeleton: Skeleton, *, reference: RealignmentRe
         unreliable, the motion prediction less so.
     realignment_inward_cosine : float
         Inward cone of the segmentations made during the recursion (0: the
-        thesis's half-space); the final segmentation uses
-        ``segmentation_options`` (default cone 0.65).
+        thesis's half-space; default :data:`REALIGNMENT_INWARD_COSINE` = 0.35,
+        a cone of half-angle ≈ 70°); the final segmentation uses
+        ``segmentation_options`` (default cone 0.65) and keeps the fused
+        regions the recursion found.
+    follow_fused_extremities : bool
+        Hands and feet whose segment touches a part they are not joined to
+        (:func:`fused_extremities`) keep their reference angle to the forearm
+        or lower leg during realignment instead of aiming at their segment.
+        Off by default: on MakeHuman ``touch`` it lowers the worst joint error
+        from 11.5% to 6.8% of height but costs 0.1-0.2 point of accuracy
+        (docs/benchmarks/segmentation.md).
     **segmentation_options
         Passed to :func:`~meshlab_filters.segment_by_skeleton.segment_by_skeleton`
         (``inward_rays``, ``hierarchy``, ``filtering``, ``intersections``, ``inward_cosine``).
@@ -126,9 +140,10 @@ def track_frame(vertices, faces, skeleton: Skeleton, *, reference: RealignmentRe
         v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
     height = (reference.skeleton if reference is not None else skeleton).height()
     seg_kw = dict(topology=topology, vertex_colors=vertex_colors, color_model=color_model, **segmentation_options)
-    # the recursion labels with the thesis's half-space inward test: a narrower inward cone
-    # labels better (the final segmentation uses it) but lets a limb lying against the trunk
-    # sink into it over the realignments
+    # the recursion labels with a wide inward cone (0.35): the half-space test (0) lets the trunk
+    # and thigh surface next to a hand or forearm pressed against them pull the limb's bones off
+    # (MakeHuman `touch`: wrists 5-7% of height off), while a narrow cone (>= 0.45; the final
+    # segmentation's 0.65) lets a limb lying against the trunk sink into it over the realignments
     iter_kw = dict(seg_kw, inward_cosine=realignment_inward_cosine)
     current = skeleton
     seg = segment_by_skeleton(v, f, current, **(iter_kw if realign else seg_kw))
@@ -140,7 +155,9 @@ def track_frame(vertices, faces, skeleton: Skeleton, *, reference: RealignmentRe
             if len(moves) >= budget:
                 break
             res = realign_skeleton(v, seg.labels, current, reference=reference, previous=previous,
-                                   vertex_areas=topology.vertex_areas)
+                                   vertex_areas=topology.vertex_areas,
+                                   follow_parent=fused_extremities(seg.labels, topology)
+                                   if follow_fused_extremities else ())
             new = res.skeleton
             if _limbs_fused(seg):
                 # fused limbs: the segmentation is unreliable, trust the start more
@@ -154,8 +171,35 @@ def track_frame(vertices, faces, skeleton: Skeleton, *, reference: RealignmentRe
                 converged = True
                 break
         if iter_kw != seg_kw:
-            seg = segment_by_skeleton(v, f, current, **seg_kw)
+            # the wide-cone labelling of the recursion sees limbs pressed together (a hand sunk
+            # into a thigh) that the narrow cone misses: keep its fused regions (section 4.2.3)
+            seg = segment_by_skeleton(v, f, current, **dict(seg_kw, fused_regions=seg.fused_regions))
     return FrameTrackingResult(current, seg, skeleton, len(moves), moves, converged)
+
+
+def fused_extremities(labels, topology: MeshTopology, *, min_contact_edges: int = 3) -> tuple[str, ...]:
+    """Hands and feet whose segment touches a part they are not joined to (a hand pressed into a thigh).
+
+    Parameters
+    ----------
+    labels : (n,) ndarray of int64
+        Part ids.
+    topology : MeshTopology
+    min_contact_edges : int
+        Mesh edges between the two segments needed to call them fused.
+
+    Returns
+    -------
+    tuple of str
+        Part names among ``l_hand``, ``r_hand``, ``l_foot``, ``r_foot``.
+    """
+    lab = np.asarray(labels, np.int64)
+    e = topology.edges
+    la, lb = lab[e[:, 0]], lab[e[:, 1]]
+    bad = (la > 0) & (lb > 0) & ~PART_ADJACENCY[la, lb]
+    counts = np.bincount(np.r_[la[bad], lb[bad]], minlength=len(PART_NAMES) + 1)
+    return tuple(p for p in ("l_hand", "r_hand", "l_foot", "r_foot")
+                 if counts[PART_NAMES.index(p) + 1] >= min_contact_edges)
 
 
 def _limbs_fused(seg: SegmentationResult) -> bool:
@@ -184,6 +228,8 @@ class SequenceTracker:
         Convergence tolerance, fraction of body height.
     color : bool
         Use colour refinement (needs vertex colours), histograms learnt from the tracked frames.
+    frame_options : dict, optional
+        Options of :func:`track_frame` (e.g. ``fused_iterations``, ``fused_max_correction``).
     **segmentation_options
         Passed to the segmentation (ablation switches).
 
@@ -195,7 +241,8 @@ class SequenceTracker:
     """
 
     def __init__(self, *, predictor: str = "bezier", max_iterations: int = 8, tolerance: float = 0.002,
-                 color: bool = False, realign: bool = True, **segmentation_options):
+                 color: bool = False, realign: bool = True, frame_options: dict | None = None,
+                 **segmentation_options):
         if predictor not in PREDICTORS:
             from .errors import FilterParameterError
 
@@ -205,6 +252,7 @@ class SequenceTracker:
         self.tolerance = tolerance
         self.realign = realign
         self.segmentation_options = segmentation_options
+        self.frame_options = dict(frame_options or {})
         self.color_model = ColorModel() if color else None
         self.reference: RealignmentReference | None = None
         self.history: list[Skeleton] = []
@@ -221,7 +269,8 @@ class SequenceTracker:
         (see :func:`track_frame`), so that realigning frame 1 with it moves nothing.
         """
         topo = topology or mesh_topology(vertices, faces)
-        opts = dict(self.segmentation_options, inward_cosine=0.0)
+        opts = dict(self.segmentation_options,
+                    inward_cosine=self.frame_options.get("realignment_inward_cosine", REALIGNMENT_INWARD_COSINE))
         labels = segment_by_skeleton(vertices, faces, skeleton, topology=topo, **opts).labels
         self.reference = realignment_reference(vertices, labels, skeleton, vertex_areas=topo.vertex_areas)
 
@@ -241,7 +290,7 @@ class SequenceTracker:
             start = self.predict()
         kw = dict(topology=topo, max_iterations=self.max_iterations, tolerance=self.tolerance,
                   vertex_colors=vertex_colors, color_model=self.color_model, realign=self.realign,
-                  **self.segmentation_options)
+                  **self.frame_options, **self.segmentation_options)
         if self.reference is None:
             self.set_reference(v, f, start, topology=topo)
         result = track_frame(v, f, start, reference=self.reference,
@@ -509,5 +558,5 @@ _SEGMENTATION_DISPLAY_NAMES = frozenset({
     "Tracking: Segmentation and Skeleton Realignment (thesis 4.2-4.3)",
 })
 
-__all__ = ["FrameTrackingResult", "track_frame", "SequenceTracker", "labels_on_input_vertices", "areas_csv_text",
-           "track_folder"]
+__all__ = ["FrameTrackingResult", "track_frame", "fused_extremities", "SequenceTracker", "labels_on_input_vertices",
+           "areas_csv_text", "track_folder", "REALIGNMENT_INWARD_COSINE"]

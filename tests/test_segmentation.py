@@ -293,3 +293,55 @@ def test_scores_of_ground_truth_and_of_wrong_labels(frame):
 
 def test_subpart_table_matches_the_contract():
     assert SUBPART_OF["l_hand"] == "l_arm" and SUBPART_OF["body"] == "torso"
+
+
+# -- no segment lost (4.2.3) --------------------------------------------------
+def test_a_part_with_no_vertex_gets_the_surface_nearest_its_bone(fused_frame):
+    from meshlab_filters.segment_by_skeleton import restore_lost_parts
+
+    fr = fused_frame
+    topo = mesh_topology(fr.vertices, fr.faces)
+    hand = PART_IDS["l_hand"]
+    good = segment_by_skeleton(fr.vertices, fr.faces, fr.skeleton, topology=topo, keep_every_part=False).labels
+    lost = good.copy()
+    lost[lost == hand] = PART_IDS["l_upper_leg"]            # the hand sunk into the thigh
+    restored, names = restore_lost_parts(lost, fr.vertices, fr.skeleton, topo)
+    assert names == ("l_hand",)
+    assert (restored == hand).sum() >= 3
+    # one connected patch covering most of the true hand, not much larger than it, no other part emptied
+    count, comp = label_patches(np.where(restored == hand, 1, 0), topo)
+    assert len(np.unique(comp[restored == hand])) == 1
+    w = topo.vertex_areas
+    true_hand = w[fr.labels == hand].sum()
+    assert w[(restored == hand) & (fr.labels == hand)].sum() >= 0.6 * true_hand
+    assert w[restored == hand].sum() <= 3.0 * true_hand
+    assert set(np.unique(restored)) >= set(np.unique(good))
+    # nothing to do when every part is present
+    same, none = restore_lost_parts(good, fr.vertices, fr.skeleton, topo)
+    assert none == () and np.array_equal(same, good)
+
+
+def test_segmentation_never_loses_a_part_even_with_a_misplaced_hand(fused_frame):
+    from meshlab_filters.body_model import JOINT_INDEX
+
+    fr = fused_frame
+    j = fr.skeleton.joints.copy()
+    # the hand bone far off the body (a wild prediction): no vertex has it as its nearest bone,
+    # plain or inward, so the labelling gives the hand nothing
+    far = j.max(axis=0) + 3.0 * fr.skeleton.height()
+    j[JOINT_INDEX["l_wrist"]] = far
+    j[JOINT_INDEX["l_hand_tip"]] = far + 0.1
+    skel = Skeleton(j)
+    off = segment_by_skeleton(fr.vertices, fr.faces, skel, keep_every_part=False)
+    assert "l_hand" in off.missing_parts
+    res = segment_by_skeleton(fr.vertices, fr.faces, skel)
+    assert res.missing_parts == ()
+    assert set(res.restored_parts) == set(off.missing_parts)
+
+
+def test_given_fused_regions_are_decomposed_together(frame):
+    res = segment_by_skeleton(frame.vertices, frame.faces, frame.skeleton, fused_regions=[("l_arm", "l_leg")])
+    assert any({"l_arm", "l_leg"} <= set(g) for g in res.fused_regions)
+    assert res.missing_parts == ()
+    with pytest.raises(FilterParameterError, match="unknown subpart"):
+        segment_by_skeleton(frame.vertices, frame.faces, frame.skeleton, fused_regions=[("l_arm", "tail")])

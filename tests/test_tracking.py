@@ -215,3 +215,34 @@ def test_labels_are_written_on_the_input_vertices_when_decimation_changed_the_me
         gt = np.load(sequence / "gt" / "labels" / f"{p.stem}.npy")
         gsk = read_skeleton(sequence / "gt" / "skeletons" / f"{p.stem}.json")
         assert score_segmentation(inp.vertices, inp.faces, lab, gt, gsk).core_accuracy >= 0.93
+
+
+def test_a_hand_pressed_into_a_thigh_follows_its_forearm():
+    from meshlab_filters.realign_skeleton import realign_skeleton, realignment_reference
+    from meshlab_filters.segment_by_skeleton import mesh_topology, segment_by_skeleton
+    from meshlab_filters.synthetic import generate_frame
+    from meshlab_filters.track_sequence import fused_extremities
+
+    fr = generate_frame(24, motion="touch", frames=40, vertices=8000)
+    topo = mesh_topology(fr.vertices, fr.faces)
+    seg = segment_by_skeleton(fr.vertices, fr.faces, fr.skeleton, topology=topo)
+    fused = fused_extremities(seg.labels, topo)
+    assert set(fused) & {"l_hand", "r_hand"}, "the hands on the thighs touch parts they are not joined to"
+    ref = realignment_reference(fr.vertices, seg.labels, fr.skeleton, vertex_areas=topo.vertex_areas)
+    # a garbage hand segment: every hand vertex relabelled as thigh, a thigh patch labelled as hand
+    bad = seg.labels.copy()
+    for s in "lr":
+        hand = bad == PART_IDS[f"{s}_hand"]
+        bad[hand] = PART_IDS[f"{s}_upper_leg"]
+        thigh = np.flatnonzero(bad == PART_IDS[f"{s}_upper_leg"])[:40]
+        bad[thigh] = PART_IDS[f"{s}_hand"]
+    res = realign_skeleton(fr.vertices, bad, fr.skeleton, reference=ref, vertex_areas=topo.vertex_areas,
+                           follow_parent=("l_hand", "r_hand"))
+    for s in "lr":
+        fore = res.skeleton[f"{s}_wrist"] - res.skeleton[f"{s}_elbow"]
+        hand = res.skeleton[f"{s}_hand_tip"] - res.skeleton[f"{s}_wrist"]
+        rfore = fr.skeleton[f"{s}_wrist"] - fr.skeleton[f"{s}_elbow"]
+        rhand = fr.skeleton[f"{s}_hand_tip"] - fr.skeleton[f"{s}_wrist"]
+        ang = lambda a, b: np.degrees(np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1)))
+        assert abs(ang(fore, hand) - ang(rfore, rhand)) < 1.0      # the reference wrist angle is kept
+        assert np.isclose(np.linalg.norm(hand), np.linalg.norm(rhand))
