@@ -254,6 +254,16 @@ def unique_stems(frames: list[Path]) -> tuple[list[Path], dict]:
     return keep, dup
 
 
+def _drop_duplicate_stems(frames, output: OutputFolder, summary: RunSummary) -> list:
+    """Frames with a unique stem; the others are recorded as failed (outputs are named by stem)."""
+    frames, dups = unique_stems(list(frames))
+    for name, why in dups.items():
+        log.error("%s: %s", name, why)
+        summary.failed[name] = why
+        output.record(name, "failed", file=name, error=why)
+    return frames
+
+
 def run_frames(frames: list[Path], output: OutputFolder, process: Callable, *, outputs: Callable = lambda stem: (),
                force: bool = False, desc: str = "frames", progress: bool | None = None) -> RunSummary:
     """Run ``process(frame_path, stem) -> dict`` over frames, resumably.
@@ -267,11 +277,7 @@ def run_frames(frames: list[Path], output: OutputFolder, process: Callable, *, o
 
     summary = RunSummary()
     t0 = time.perf_counter()
-    frames, dups = unique_stems(list(frames))
-    for name, why in dups.items():
-        log.error("%s: %s", name, why)
-        summary.failed[name] = why
-        output.record(name, "failed", file=name, error=why)
+    frames = _drop_duplicate_stems(frames, output, summary)
     bar = tqdm(frames, desc=desc, unit="frame", disable=(not progress) if progress is not None else None)
     for frame in bar:
         stem = frame.stem
@@ -315,11 +321,7 @@ def run_frames_parallel(frames: list[Path], output: OutputFolder, process: Calla
         return run_frames(frames, output, process, outputs=outputs, force=force, desc=desc, progress=progress)
     summary = RunSummary()
     t0 = time.perf_counter()
-    frames, dups = unique_stems(list(frames))
-    for name, why in dups.items():
-        log.error("%s: %s", name, why)
-        summary.failed[name] = why
-        output.record(name, "failed", file=name, error=why)
+    frames = _drop_duplicate_stems(frames, output, summary)
     todo = []
     for frame in frames:
         if not force and output.is_done(frame.stem, outputs(frame.stem)):

@@ -29,6 +29,20 @@ def make_frame(seed: int, *, subdiv: int = 4, floater: bool = True, duplicate: b
     return MeshData(v, f, vertex_colors=colors, name=f"frame{seed}")
 
 
+def unit_sphere(n: int):
+    """``n`` Fibonacci points on the unit sphere and their convex-hull faces, oriented outwards."""
+    from scipy.spatial import ConvexHull
+
+    i = np.arange(n) + 0.5
+    phi, th = np.arccos(1 - 2 * i / n), np.pi * (1 + 5 ** 0.5) * i
+    u = np.c_[np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)]
+    f = ConvexHull(u).simplices
+    nrm = np.cross(u[f[:, 1]] - u[f[:, 0]], u[f[:, 2]] - u[f[:, 0]])
+    flip = (nrm * u[f].mean(1)).sum(1) < 0
+    f[flip] = f[flip][:, ::-1]
+    return u, f
+
+
 @pytest.fixture(scope="session")
 def frames_dir(tmp_path_factory):
     """A read-only folder of 20 frames, named so that natural order matters (f2 before f10)."""

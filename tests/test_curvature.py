@@ -1,7 +1,6 @@
 """Surface-curvature feature of eq. 6.1 and the per-part percentile selection."""
 import numpy as np
 import pytest
-from scipy.spatial import ConvexHull
 
 from meshlab_filters.curvature_features import (FeatureSelection, compute_curvature_features, compute_vertex_normals,
                                                 smooth_vertex_normals,
@@ -9,15 +8,11 @@ from meshlab_filters.curvature_features import (FeatureSelection, compute_curvat
                                                 surface_curvature_feature)
 from meshlab_filters.errors import InvalidMeshError
 
+from conftest import unit_sphere
+
 
 def sphere(n=800, radii=(1.0, 1.0, 1.0), bumps=()):
-    i = np.arange(n) + 0.5
-    phi, th = np.arccos(1 - 2 * i / n), np.pi * (1 + 5 ** 0.5) * i
-    u = np.c_[np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)]
-    f = ConvexHull(u).simplices
-    nrm = np.cross(u[f[:, 1]] - u[f[:, 0]], u[f[:, 2]] - u[f[:, 0]])
-    flip = (nrm * u[f].mean(1)).sum(1) < 0
-    f[flip] = f[flip][:, ::-1]
+    u, f = unit_sphere(n)
     r = np.ones(n)
     for d, a, s in bumps:
         d = np.asarray(d, float) / np.linalg.norm(d)

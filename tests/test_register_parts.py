@@ -4,7 +4,6 @@ import json
 
 import numpy as np
 import pytest
-from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 from meshlab_filters.body_model import JOINT_NAMES
@@ -14,6 +13,8 @@ from meshlab_filters.register_parts_over_time import (REGISTRATION_KEY, Temporal
                                                       temporal_weights)
 from meshlab_filters.registration import apply_transform, make_transform, rotation_angle_degrees
 from meshlab_filters.skeleton import Skeleton, read_skeleton, write_skeleton
+
+from conftest import unit_sphere
 
 JOINTS = {
     "head_top": (0, 1.72, 0), "neck": (0, 1.50, 0), "chest": (0, 1.30, 0), "pelvis": (0, 0.95, 0),
@@ -27,13 +28,7 @@ REST = np.array([JOINTS[j] for j in JOINT_NAMES], float)
 
 def head_mesh(n, seed):
     """Bumpy ellipsoid head (nose towards +z), centred between neck and head_top, long axis +y."""
-    i = np.arange(n) + 0.5
-    phi, th = np.arccos(1 - 2 * i / n), np.pi * (1 + 5 ** 0.5) * i
-    u = np.c_[np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)]
-    f = ConvexHull(u).simplices
-    nrm = np.cross(u[f[:, 1]] - u[f[:, 0]], u[f[:, 2]] - u[f[:, 0]])
-    flip = (nrm * u[f].mean(1)).sum(1) < 0
-    f[flip] = f[flip][:, ::-1]
+    u, f = unit_sphere(n)
     r = 1 + np.random.default_rng(seed).normal(scale=0.002, size=n)
     for d, a, s in [((1, 0, 0.1), 0.25, 0.01), ((0, 1, 0), 0.12, 0.01), ((0, -1, 0), 0.12, 0.01), ((0.7, 0, -0.6), 0.1, 0.03)]:
         d = np.asarray(d, float) / np.linalg.norm(d)

@@ -3,7 +3,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 from meshlab_filters.curvature_features import compute_curvature_features, compute_vertex_normals
@@ -11,16 +10,12 @@ from meshlab_filters.errors import FilterParameterError, InvalidMeshError
 from meshlab_filters.registration import (ERRORS, ICPCriteria, RegistrationResult, apply_transform, make_transform,
                                           register_icp, rigid_fit, rotation_angle_degrees)
 
+from conftest import unit_sphere
+
 
 def head(n=1500, seed=None):
     """A head-sized bumpy ellipsoid (nose, ears, chin), any unit; optional per-vertex jitter."""
-    i = np.arange(n) + 0.5
-    phi, th = np.arccos(1 - 2 * i / n), np.pi * (1 + 5 ** 0.5) * i
-    u = np.c_[np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)]
-    f = ConvexHull(u).simplices
-    nrm = np.cross(u[f[:, 1]] - u[f[:, 0]], u[f[:, 2]] - u[f[:, 0]])
-    flip = (nrm * u[f].mean(1)).sum(1) < 0
-    f[flip] = f[flip][:, ::-1]
+    u, f = unit_sphere(n)
     r = np.ones(n)
     for d, a, s in [((1, 0, 0.1), 0.25, 0.01), ((0, 1, 0), 0.12, 0.01), ((0, -1, 0), 0.12, 0.01), ((0.7, 0, -0.6), 0.1, 0.03)]:
         d = np.asarray(d, float) / np.linalg.norm(d)
