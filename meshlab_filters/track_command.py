@@ -57,6 +57,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--color", action="store_true",
                         help="colour refinement of part boundaries from earlier frames' histograms (thesis 4.2.4)")
     parser.add_argument("--force", action="store_true", help="redo frames already done")
+    parser.add_argument("--workers", type=_positive_int, default=1,
+                        help="processes: with 2 or more, loading, checks and the preset of the next frames run "
+                             "ahead in parallel while tracking stays in frame order (default: %(default)s)")
 
 
 def run(args) -> int:
@@ -65,7 +68,7 @@ def run(args) -> int:
 
     summary = track_folder(args.frames_dir, args.out, skeleton=args.skeleton, preset=args.preset,
                            predictor=args.predictor, max_iterations=args.iterations, tolerance=args.tolerance,
-                           color=args.color, force=args.force)
+                           color=args.color, force=args.force, workers=args.workers)
     out = Path(args.out)
     log.info("track: %d frames done, %d already done, %d failed -> %s (skeletons/, labels/, meshes/, areas.csv)",
              len(summary.done), len(summary.skipped), len(summary.failed), out)

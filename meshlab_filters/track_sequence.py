@@ -347,7 +347,7 @@ def _frame_outputs(stem: str) -> tuple[str, ...]:
 
 def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, predictor: str = "bezier",
                  max_iterations: int = 8, tolerance: float = 0.002, color: bool = False, force: bool = False,
-                 progress: bool | None = None):
+                 progress: bool | None = None, workers: int = 1):
     """Track every frame of ``frames_dir`` and write the contract output folder ``out_dir``.
 
     Parameters
@@ -371,6 +371,10 @@ def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, predictor: 
         Colour refinement (thesis 4.2.4).
     force : bool
         Redo frames already done.
+    workers : int
+        With more than 1, loading, checking and the preset of the next frames
+        run ahead on ``workers - 1`` processes while frames are tracked in
+        order (the outputs are the same).
 
     Returns
     -------
@@ -448,30 +452,40 @@ def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, predictor: 
                     known[k] = sk
             tracker.history = [known[k] for k in sorted(known) if k < i]
 
+        # Loading, checking and the preset do not depend on other frames: with
+        # workers > 1 they run ahead on a process pool while frames are tracked in order.
+        pool, pending = None, {}
+        if workers > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            pool = ProcessPoolExecutor(max_workers=max(1, workers - 1), mp_context=mp.get_context("spawn"))
+
+        def prefetch(i: int) -> None:
+            if pool is None:
+                return
+            for k in range(i, min(len(frames), i + workers + 1)):
+                if k not in pending and (k == i or force or not output.is_done(stems[k], _frame_outputs(stems[k]))):
+                    pending[k] = pool.submit(prepare_frame, frames[k], parsed, reference_diagonal)
+
         def process(frame: Path, stem: str) -> dict:
             i = position[stem]
             catch_up(i)
             t0 = time.perf_counter()
+            prefetch(i)
             try:
-                raw_v, raw_f, raw_c = adapter.load_raw_arrays(frame)
-                check = check_frame(raw_v, raw_f, vertex_colors=raw_c, name=frame.name,
-                                    reference_diagonal=reference_diagonal)
-                if check.repairs:  # work on the repaired arrays
-                    ms = meshset_from_data(check.data)
+                fut = pending.pop(i, None)
+                if fut is not None:
+                    raw_v, check, data, (t_load, t_preset) = fut.result()
                 else:
-                    ms = adapter.load_meshset(frame)
+                    raw_v, check, data, (t_load, t_preset) = prepare_frame(frame, parsed, reference_diagonal)
             except Exception:
                 if tracker.history:
                     known[i] = tracker.predict()
                 raise
             input_vertices = raw_v
-            t1 = time.perf_counter()
-            if parsed is not None:
-                from .mlx import run_preset
-
-                run_preset(ms, parsed)
-            data = adapter.current_data(ms)
             t2 = time.perf_counter()
+            t1 = min(t0 + t_load, t2)
             first = not tracker.history
             start = None
             if first:
@@ -510,8 +524,12 @@ def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, predictor: 
                     "timings": {"load": round(t1 - t0, 4), "preset": round(t2 - t1, 4),
                                 "track": round(t3 - t2, 4), "save": round(t4 - t3, 4)}}
 
-        summary = run_frames(frames, output, process, outputs=_frame_outputs, force=force, desc="track",
-                             progress=progress)
+        try:
+            summary = run_frames(frames, output, process, outputs=_frame_outputs, force=force, desc="track",
+                                 progress=progress)
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
         rows = []
         for stem in stems:
             e = output.frame_entry(stem)
@@ -519,6 +537,35 @@ def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, predictor: 
                 rows.append((stem, float(e["total_area"]), e["area_ratios"]))
         atomic_write_text(output.path / "areas.csv", areas_csv_text(rows))
     return summary
+
+
+def prepare_frame(frame, preset, reference_diagonal):
+    """Load, check (and repair) one frame and run the preset on it: the per-frame work
+    that does not depend on any other frame.
+
+    Returns
+    -------
+    input_vertices : (n, 3) ndarray
+        The input file's vertices (file order; NaN kept).
+    check : FrameCheck
+    data : MeshData
+        The working mesh the tracker gets.
+    timings : (float, float)
+        Seconds for loading + checking, and for the preset.
+    """
+    from . import adapter
+
+    t0 = time.perf_counter()
+    raw_v, raw_f, raw_c = adapter.load_raw_arrays(frame)
+    check = check_frame(raw_v, raw_f, vertex_colors=raw_c, name=Path(frame).name, reference_diagonal=reference_diagonal)
+    ms = meshset_from_data(check.data) if check.repairs else adapter.load_meshset(frame)
+    t1 = time.perf_counter()
+    if preset is not None:
+        from .mlx import run_preset
+
+        run_preset(ms, preset)
+    data = adapter.current_data(ms)
+    return raw_v, check, data, (t1 - t0, time.perf_counter() - t1)
 
 
 def _reference_diagonal(frames, k: int = 5):

@@ -127,3 +127,34 @@ def test_disk_full_leaves_no_half_written_file_and_the_run_resumes(sequence, tmp
     monkeypatch.setattr(atomic.os, "replace", real_replace)  # space freed
     assert main(["track", frames, "--out", str(out), "--skeleton", init]) == 0
     assert (out / "labels" / "frame_0004.npy").exists()
+
+
+def test_track_with_workers_gives_the_same_outputs(sequence, tmp_path):
+    """Per-frame loading, checks and the preset run ahead on a pool; tracking stays in order."""
+    init = str(sequence / "gt" / "skeletons" / "frame_0001.json")
+    frames = str(sequence / "frames")
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert main(["track", frames, "--out", str(one), "--skeleton", init, "--preset", "cleanup"]) == 0
+    assert main(["track", frames, "--out", str(two), "--skeleton", init, "--preset", "cleanup", "--workers", "2"]) == 0
+    assert _outputs(one) == _outputs(two)
+
+
+def test_a_second_run_on_the_same_folder_is_refused_while_the_first_runs(sequence, tmp_path):
+    init = str(sequence / "gt" / "skeletons" / "frame_0001.json")
+    frames = str(sequence / "frames")
+    out = tmp_path / "out"
+    first = subprocess.Popen(_cmd("track", frames, "--out", str(out), "--skeleton", init),
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and not (out / "report.json").exists():
+            time.sleep(0.05)
+        second = subprocess.run(_cmd("track", frames, "--out", str(out), "--skeleton", init),
+                                capture_output=True, text=True)
+    finally:
+        first.wait(timeout=120)
+    assert first.returncode == 0
+    assert second.returncode == 2 and "another run is using" in second.stderr and "Traceback" not in second.stderr
+    ref = tmp_path / "ref"
+    assert main(["track", frames, "--out", str(ref), "--skeleton", init]) == 0
+    assert _outputs(out) == _outputs(ref)  # nothing corrupted
