@@ -34,7 +34,7 @@ def _cmd_run_preset(args) -> int:
     summary = run_preset_on_sequence(args.preset, args.frames_dir, args.out, force=args.force, workers=args.workers)
     log.info("%s: %d frames done, %d already done, %d failed -> %s", args.preset, len(summary.done),
              len(summary.skipped), len(summary.failed), Path(args.out) / "report.json")
-    return 0 if summary.ok else 1
+    return summary.exit_status
 
 
 def _cmd_filters(args) -> int:

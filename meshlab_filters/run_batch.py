@@ -71,20 +71,29 @@ def process_sequence(name: str, frames_dir: str, out_dir: str, *, track_args: tu
     try:
         code = main(["track", str(frames_dir), "--out", str(out_dir), *track_args])
         result["track_exit"] = code
-        if register and code in (0, 1):
+        if register and code == 0:
             result["register_exit"] = main(["register", str(out_dir), "--window", str(window), "--features", str(features)])
-        ok = code == 0 and result.get("register_exit", 0) == 0
-        result["status"] = "done" if ok else ("partial" if code == 1 else "failed")
+        failed_frames = _track_summary(out_dir).get("failed", 0)
+        if code != 0:
+            result["status"] = "failed"
+        elif failed_frames or result.get("register_exit", 0) != 0:
+            result["status"] = "partial"
+        else:
+            result["status"] = "done"
     except BaseException as exc:  # a worker must report, not die
         result["status"] = "failed"
         result["error"] = f"{type(exc).__name__}: {exc}"
     result["seconds"] = round(time.perf_counter() - t0, 3)
+    result["frames"] = _track_summary(out_dir)
+    return result
+
+
+def _track_summary(out_dir) -> dict:
     try:
         rep = json.loads((Path(out_dir) / "report.json").read_text())
-        result["frames"] = rep.get("stages", {}).get("track", {}).get("summary", {})
+        return rep.get("stages", {}).get("track", {}).get("summary", {})
     except (OSError, json.JSONDecodeError):
-        pass
-    return result
+        return {}
 
 
 @dataclass

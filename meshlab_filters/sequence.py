@@ -237,6 +237,12 @@ class RunSummary:
     def ok(self) -> bool:
         return not self.failed
 
+    @property
+    def exit_status(self) -> int:
+        """0 when the run went on to the end (failed frames are recorded in report.json),
+        1 when no frame could be processed at all."""
+        return 0 if (self.done or self.skipped or not self.failed) else 1
+
     def __repr__(self) -> str:
         return (f"<RunSummary {len(self.done)} done, {len(self.skipped)} already done, {len(self.failed)} failed, "
                 f"{self.seconds:.1f} s>")

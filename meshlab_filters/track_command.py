@@ -5,7 +5,8 @@ carries the pose to the next frame (:func:`meshlab_filters.track_sequence.track_
 Writes the contract output folder: ``skeletons/``, ``labels/`` (on the input
 files' vertices), ``meshes/``, ``areas.csv``, ``report.json``. Resumable: a
 second run skips finished frames. A frame that fails is recorded and tracking
-continues from its prediction; the exit status is then 1.
+continues from its prediction; the exit status stays 0 (1 only when no frame
+could be tracked, 2 when the run cannot start).
 """
 from __future__ import annotations
 
@@ -63,7 +64,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    """Run ``track``; 0 when every frame succeeded, 1 when some failed."""
+    """Run ``track``: 0 when the run went on to the end (failed frames are recorded in
+    report.json and listed here), 1 when no frame could be tracked."""
     from .track_sequence import track_folder
 
     summary = track_folder(args.frames_dir, args.out, skeleton=args.skeleton, preset=args.preset,
@@ -74,4 +76,6 @@ def run(args) -> int:
              len(summary.done), len(summary.skipped), len(summary.failed), out)
     for stem, why in summary.failed.items():
         log.warning("frame %s failed: %s", stem, why)
-    return 0 if summary.ok else 1
+    if summary.failed:
+        log.warning("%d frames failed; the others were tracked (details in %s)", len(summary.failed), out / "report.json")
+    return summary.exit_status

@@ -54,7 +54,7 @@ def test_each_bad_frame_is_recorded_and_the_others_are_tracked(bad_sequence, tmp
     out = tmp_path / "out"
     code = main(["track", str(src), "--out", str(out), "--skeleton", str(seq / "gt" / "skeletons" / "frame_0001.json")])
     err = capsys.readouterr().err
-    assert code == 1 and "Traceback" not in err
+    assert code == 0 and "Traceback" not in err  # the run went on: failures are recorded, not fatal
     stage = json.loads((out / "report.json").read_text())["stages"]["track"]
     frames = stage["frames"]
     expect_failed = {"frame_0005": "a different unit", "zz_empty": "empty file", "zz_garbage": "cannot read as a mesh",

@@ -118,7 +118,7 @@ def test_disk_full_leaves_no_half_written_file_and_the_run_resumes(sequence, tmp
         return real_replace(src, dst)
 
     monkeypatch.setattr(atomic.os, "replace", full_disk)
-    assert main(["track", frames, "--out", str(out), "--skeleton", init]) == 1
+    assert main(["track", frames, "--out", str(out), "--skeleton", init]) == 0  # the run went on
     frames_report = json.loads((out / "report.json").read_text())["stages"]["track"]["frames"]
     assert frames_report["frame_0004"]["status"] == "failed"
     assert "No space left on device" in frames_report["frame_0004"]["error"]

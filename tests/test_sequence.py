@@ -77,7 +77,7 @@ def test_a_bad_frame_is_recorded_and_the_others_go_on(frames_dir, tmp_path):
     (src / "broken.ply").write_text("ply\nformat ascii 1.0\nelement vertex 3\nend_header\n1 2\n")
     (src / "empty.obj").write_bytes(b"")
     out = tmp_path / "out"
-    assert main(["run-preset", "cleanup", str(src), "--out", str(out)]) == 1
+    assert main(["run-preset", "cleanup", str(src), "--out", str(out)]) == 0  # the run went on
     frames = json.loads((out / "report.json").read_text())["stages"]["run-preset"]["frames"]
     assert frames["empty"]["status"] == "failed" and "empty file" in frames["empty"]["error"]
     assert frames["broken"]["status"] == "failed"

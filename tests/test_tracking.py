@@ -124,7 +124,7 @@ def test_a_failing_frame_is_recorded_and_tracking_goes_on(sequence, tmp_path):
     args = parser.parse_args([str(frames), "--out", str(tmp_path / "out"),
                               "--skeleton", str(sequence / "gt" / "skeletons" / "frame_0001.json"),
                               "--predictor", "linear"])
-    assert track_command.run(args) == 1
+    assert track_command.run(args) == 0  # the run went on; the bad frame is recorded
     report = json.loads((tmp_path / "out" / "report.json").read_text())["stages"]["track"]["frames"]
     assert report["frame_0002"]["status"] == "failed" and report["frame_0002"]["error"]
     assert report["frame_0003"]["status"] == "done" and report["frame_0004"]["status"] == "done"
