@@ -12,27 +12,13 @@ import json
 import logging
 import sys
 
+from .cli_types import int_at_least, number_in
+
 log = logging.getLogger(__name__)
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
-    return v
 
 
-def _percentile(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a percentage in (0, 100], got {text!r}") from None
-    if not 0 < v <= 100:
-        raise argparse.ArgumentTypeError(f"expected a percentage in (0, 100], got {v:g}")
-    return v
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,16 +26,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from .registration import ERRORS, UPDATES
 
     parser.add_argument("out", metavar="OUT", help="tracked output folder (skeletons/ and meshes/ of a sequence run)")
-    parser.add_argument("--window", "-t", type=_positive_int, default=2,
+    parser.add_argument("--window", "-t", type=int_at_least(1), default=2,
                         help="frames on each side registered with each frame, t of eq. 6.4 (default: %(default)s; "
                              "t = 1 accumulates the small bias of each step, see docs/benchmarks/registration.md)")
-    parser.add_argument("--features", type=_percentile, default=20.0,
+    parser.add_argument("--features", type=number_in(0, 100, include_low=False, include_high=True), default=20.0,
                         help="percentage of lowest-curvature vertices used as ICP source (default: %(default)s)")
     parser.add_argument("--error", choices=ERRORS, default="normal_weighted",
                         help="ICP error: eq. 6.3 (default), eq. 6.2 or point to plane")
     parser.add_argument("--update", choices=UPDATES, default=None,
                         help="ICP rigid step: symmetric point-to-plane (default of normal_weighted), linearised point-to-plane (default of point_to_plane) or SVD (Besl-McKay; default of point_to_point)")
-    parser.add_argument("--max-iterations", type=_positive_int, default=50,
+    parser.add_argument("--max-iterations", type=int_at_least(1), default=50,
                         help="maximum ICP updates per registration (default: %(default)s)")
     parser.add_argument("--parts", default="", help="comma-separated part names (default: every part present)")
     parser.add_argument("--keep-skeleton-joints", action="store_true",

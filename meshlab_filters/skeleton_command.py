@@ -15,29 +15,13 @@ from pathlib import Path
 
 from .errors import MeshlabFiltersError
 
+from .cli_types import int_at_least, number_in
+
 log = logging.getLogger(__name__)
 
 
-def _int_at_least(low: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}") from None
-        if v < low:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {v}")
-        return v
-    return parse
 
 
-def _fraction(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}") from None
-    if not 0 <= v < 1:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {v:g}")
-    return v
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,12 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("frame", metavar="FRAME", help="one well-defined frame (genus 0, limbs apart), e.g. frames/f1.ply")
     parser.add_argument("--out", required=True, help="skeleton JSON file to write (not in FRAME's folder)")
     parser.add_argument("--ply", default=None, help="also write the skeleton as a PLY edge mesh (joints and bones)")
-    parser.add_argument("--n-bands", type=_int_at_least(8), default=40,
+    parser.add_argument("--n-bands", type=int_at_least(8), default=40,
                         help="geodesic distance bands from the central cross-section (default: %(default)s)")
-    parser.add_argument("--prune-fraction", type=_fraction, default=0.1,
+    parser.add_argument("--prune-fraction", type=number_in(0, 1), default=0.1,
                         help="prune leaf branches shorter than this fraction of the largest geodesic distance "
                              "(default: %(default)s)")
-    parser.add_argument("--loop-tolerance", type=_int_at_least(0), default=3,
+    parser.add_argument("--loop-tolerance", type=int_at_least(0), default=3,
                         help="loops of the band graph spanning at most this many bands are noise (default: %(default)s)")
 
 

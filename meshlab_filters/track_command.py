@@ -14,27 +14,13 @@ import argparse
 import logging
 from pathlib import Path
 
+from .cli_types import int_at_least, number_in
+
 log = logging.getLogger(__name__)
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {v}")
-    return v
 
 
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {v:g}")
-    return v
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,15 +36,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "labels are still written on the input file's vertices")
     parser.add_argument("--predictor", choices=PREDICTORS, default="bezier",
                         help="motion predictor for the next frame's starting skeleton (default: %(default)s)")
-    parser.add_argument("--iterations", type=_positive_int, default=8,
+    parser.add_argument("--iterations", type=int_at_least(0), default=8,
                         help="largest number of segmentation/realignment iterations per frame (default: %(default)s)")
-    parser.add_argument("--tolerance", type=_positive_float, default=0.002,
+    parser.add_argument("--tolerance", type=number_in(0, include_low=False), default=0.002,
                         help="stop iterating when no joint moves more than this fraction of body height "
                              "(default: %(default)s)")
     parser.add_argument("--color", action="store_true",
                         help="colour refinement of part boundaries from earlier frames' histograms (thesis 4.2.4)")
     parser.add_argument("--force", action="store_true", help="redo frames already done")
-    parser.add_argument("--workers", type=_positive_int, default=1,
+    parser.add_argument("--workers", type=int_at_least(1), default=1,
                         help="processes: with 2 or more, loading, checks and the preset of the next frames run "
                              "ahead in parallel while tracking stays in frame order (default: %(default)s)")
 
