@@ -237,8 +237,30 @@ def _genus(n_vertices, edges, edge_face_counts, n_faces) -> int:
     return max(0, int(round((2 - n_loops - chi) / 2)))
 
 
-def _band_graph(vertices, edges, areas, dist, width):
-    """Nodes = connected components of each distance band; edges join touching bands."""
+def geodesic_band_graph(vertices, edges, areas, dist, width):
+    """Quantise a distance field into bands and join the touching patches (thesis Fig. 3.3, 4.11).
+
+    Parameters
+    ----------
+    vertices : (n, 3) ndarray of float64
+    edges : (e, 2) ndarray of int64
+        Unique undirected mesh edges.
+    areas : (n,) ndarray of float64
+        Vertex areas (weights of the centres of mass).
+    dist : (n,) ndarray of float64
+        Geodesic distance of every vertex from the source (all finite).
+    width : float
+        Band width, in mesh units.
+
+    Returns
+    -------
+    graph : networkx.Graph
+        One node per connected patch of each band, with ``position`` (area-weighted
+        centre of mass), ``band``, ``n_vertices``, ``area``, ``dmax``, ``far_vertex``
+        and ``members``; edges join touching patches of neighbouring bands.
+    patch : (n,) ndarray of int
+        Node of every vertex.
+    """
     import networkx as nx
 
     band = np.floor(dist / width).astype(np.int64)
@@ -383,7 +405,7 @@ def _prune(G, root, min_length: float, width: float, min_tip_distance: float = 0
 
 def _tree_graph(vertices, edges, areas, dist, width, root_vertex, loop_tolerance, prune_length, genus,
                 min_tip_distance=0.0):
-    G, comp = _band_graph(vertices, edges, areas, dist, width)
+    G, comp = geodesic_band_graph(vertices, edges, areas, dist, width)
     root = int(comp[root_vertex])
     _remove_small_loops(G, loop_tolerance, genus)
     # the root may have been merged into another node
