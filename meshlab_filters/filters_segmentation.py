@@ -124,6 +124,49 @@ def _realign_filter(ms, *, skeleton_file, skeleton_layer, output_file):
 
 
 @custom_filter(
+    "compute_skeleton_by_geodesic_bands_in_fused_regions",
+    display_name="Skeleton: Re-extract Fused Limbs from Geodesic Bands (thesis 4.3.1)",
+    category="Quality Measure and Computations",
+    description=("For every limb of the current mesh's segmentation (custom attribute 'part', or vertex quality "
+                 "= part id) that touches a limb it is not joined to (a hand on a thigh, clasped hands), "
+                 "re-extract its skeleton separately: geodesic distance from its attachment ring over the fused "
+                 "region, quantised into bands; the band-patch centres followed outwards in the limb's own "
+                 "direction; the limb's fixed bone lengths fitted along that path. A new chain replaces the old "
+                 "one only when it explains the fused surface better. Adds the skeleton (and optionally the "
+                 "band-centre paths) as new layers."),
+    reference="N. S. Lee 2008, thesis section 4.3.1; R. Tadano et al., ICME 2007",
+    params=_SKELETON_PARAMS + [
+        Param("band_width", "float", 0.02, "Width of a geodesic band, as a fraction of the skeleton's height"),
+        Param("keep_better_fit", "bool", True, "Replace a chain only when it explains the fused surface better"),
+        Param("add_path_layer", "bool", False, "Also add the followed band-centre paths as an edge-mesh layer"),
+        Param("output_file", "file_save", "", "Save the skeleton to this JSON file (empty: do not save)"),
+    ],
+)
+def _fused_limbs_filter(ms, *, skeleton_file, skeleton_layer, band_width, keep_better_fit, add_path_layer,
+                        output_file):
+    from .extract_fused_limb_skeletons import fused_limb_skeletons
+
+    skel = _skeleton_from(ms, skeleton_file, skeleton_layer)
+    data = adapter.current_data(ms)
+    labels = _labels_of_current(ms, data.n_vertices)
+    res = fused_limb_skeletons(data.vertices, data.faces, labels, skel, band_width=band_width,
+                               keep_better_fit=keep_better_fit)
+    out = {"joints": {n: [float(x) for x in res.skeleton.joints[i]] for i, n in enumerate(JOINT_NAMES)},
+           "limbs": list(res.limbs), "skipped": dict(res.skipped),
+           "skeleton_layer": int(_add_skeleton_layer(ms, res.skeleton, "fused_limb_skeleton"))}
+    if add_path_layer and res.paths:
+        pts = np.concatenate([p.points for p in res.paths.values()])
+        starts = np.cumsum([0] + [len(p.points) for p in res.paths.values()])[:-1]
+        edges = np.concatenate([np.stack([np.arange(a, a + len(p.points) - 1), np.arange(a + 1, a + len(p.points))], 1)
+                                for a, p in zip(starts, res.paths.values())]).astype(np.int64)
+        out["path_layer"] = int(adapter.add_layer(ms, MeshData(pts, np.zeros((0, 3), np.int64), name="band paths"),
+                                                  "band paths", edges=edges))
+    if output_file:
+        write_skeleton(output_file, res.skeleton)
+    return out
+
+
+@custom_filter(
     "compute_segmentation_by_skeleton_recursion_per_vertex",
     display_name="Tracking: Segmentation and Skeleton Realignment (thesis 4.2-4.3)",
     category="Quality Measure and Computations",

@@ -151,3 +151,38 @@ def test_bad_input_is_refused(touch_frame):
     with pytest.raises(FilterParameterError, match="unknown subpart"):
         fused_limb_skeletons(fr.vertices, fr.faces, fr.labels, fr.skeleton, fused_regions=[("l_arm", "tail")])
     assert PART_IDS["l_hand"] in fr.labels
+
+
+def test_the_meshset_filter_adds_the_re_extracted_skeleton_and_paths(touch_frame, tmp_path):
+    import pymeshlab
+
+    import meshlab_filters  # noqa: F401  (installs the filters)
+    from meshlab_filters import adapter
+    from meshlab_filters.mesh_data import MeshData
+    from meshlab_filters.skeleton import read_skeleton, write_skeleton
+
+    fr = touch_frame
+    adapter.save_mesh(tmp_path / "frame.ply", MeshData(fr.vertices, fr.faces))
+    wrong = fr.skeleton
+    for g in ("l_arm", "r_arm"):
+        root, chain = LIMB_CHAINS[g]
+        wrong = _rotate_chain(wrong, root, chain, np.radians(25))
+    write_skeleton(tmp_path / "wrong.json", wrong)
+    write_skeleton(tmp_path / "true.json", fr.skeleton)
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(str(tmp_path / "frame.ply"))
+    # a good segmentation (hands on the thighs found fused), then a skeleton whose arms are 25 degrees off
+    ms.compute_segmentation_by_skeleton_per_vertex(skeleton_file=str(tmp_path / "true.json"))
+    res = ms.compute_skeleton_by_geodesic_bands_in_fused_regions(
+        skeleton_file=str(tmp_path / "wrong.json"), add_path_layer=True, output_file=str(tmp_path / "fixed.json"))
+    assert {"l_arm", "r_arm"} & set(res["limbs"]), res
+    assert ms.mesh_id_exists(res["skeleton_layer"]) and ms.mesh_id_exists(res["path_layer"])
+    fixed = read_skeleton(tmp_path / "fixed.json")
+    h = fr.skeleton.height()
+    for g in res["limbs"]:
+        for j in LIMB_CHAINS[g][1]:
+            assert np.linalg.norm(fixed[j] - fr.skeleton[j]) < np.linalg.norm(wrong[j] - fr.skeleton[j]) + 0.01 * h
+    with pytest.raises(FilterParameterError, match="band_width"):
+        ms.set_current_mesh(0)
+        ms.compute_skeleton_by_geodesic_bands_in_fused_regions(skeleton_file=str(tmp_path / "wrong.json"),
+                                                              band_width=2.0)
