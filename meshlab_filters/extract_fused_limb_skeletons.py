@@ -394,9 +394,10 @@ def fused_limb_skeletons(vertices, faces, labels, skeleton: Skeleton, *, fused_r
             # trunk-labelled surface close to the limb's current bones is taken in: a forearm lying
             # against the trunk is often labelled trunk, which would cut the limb's bands short
             names0 = (root_name,) + chain
-            d_bone = np.min([_segment_distance(v, skeleton[a], skeleton[b])
+            t_idx = np.flatnonzero(torso)
+            d_bone = np.min([_segment_distance(v[t_idx], skeleton[a], skeleton[b])
                              for a, b in zip(names0[:-1], names0[1:])], axis=0)
-            region |= torso & (d_bone < bone_margin * height)
+            region[t_idx[d_bone < bone_margin * height]] = True
         names = (root_name,) + chain
         bones = list(zip(names[:-1], names[1:]))
         L = [lengths.get((a, b), lengths.get((b, a))) for a, b in bones]
