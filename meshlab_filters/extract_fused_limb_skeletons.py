@@ -41,7 +41,7 @@ from .body_model import JOINT_INDEX, PART_IDS, SUBPARTS
 from .errors import FilterParameterError
 from .skeleton import Skeleton
 from .skeleton_from_geodesic_bands import geodesic_band_graph
-from .validation import validate_mesh, validate_per_vertex
+from .validation import validate_mesh, validate_per_vertex, validate_points
 
 log = logging.getLogger(__name__)
 
@@ -298,10 +298,43 @@ def _limb_region_path(v, topo, lab, region, ring, root, first_direction, width, 
     return np.array([bg.nodes[u]["position"] for u in nodes]), n_bands
 
 
+def trunk_surface_points(reference, skeleton: Skeleton) -> np.ndarray:
+    """The reference frame's trunk segments moved rigidly with the trunk joints of ``skeleton``.
+
+    Parameters
+    ----------
+    reference : RealignmentReference
+        Frame-1 templates (:func:`~meshlab_filters.realign_skeleton.realignment_reference`).
+    skeleton : Skeleton
+        This frame's skeleton (its trunk is reliable: fitted to the whole mesh).
+
+    Returns
+    -------
+    (k, 3) ndarray of float64
+        Points of the chest and body templates in this frame.
+    """
+    from .realign_skeleton import RIGID_PARTS, _kabsch
+
+    pts = []
+    for part, joints in RIGID_PARTS.items():
+        tpl = reference.templates.get(part)
+        if tpl is None:
+            continue
+        src = np.array([reference.skeleton[j] for j in joints])
+        dst = np.array([skeleton[j] for j in joints])
+        R, t = _kabsch(src, dst)
+        pts.append(tpl @ R.T + t)
+    if not pts:
+        raise FilterParameterError("reference has no trunk templates (chest, body); build it with "
+                                   "realignment_reference from a segmented frame")
+    return np.concatenate(pts)
+
+
 def fused_limb_skeletons(vertices, faces, labels, skeleton: Skeleton, *, fused_regions=None, topology=None,
                          lengths: dict | None = None, band_width: float = 0.02, min_contact_edges: int = 3,
                          ring_radius: float = 0.6, bone_margin: float = 0.05, require_complete: bool = True,
-                         keep_better_fit: bool = True, min_area_fraction: float = 0.1) -> FusedLimbSkeletons:
+                         keep_better_fit: bool = True, trunk_surface=None, trunk_margin: float = 0.03,
+                         min_area_fraction: float = 0.1) -> FusedLimbSkeletons:
     """Re-extract the skeleton of every limb that touches a limb it is not joined to.
 
     Parameters
@@ -342,6 +375,16 @@ def fused_limb_skeletons(vertices, faces, labels, skeleton: Skeleton, *, fused_r
         the region to the nearest bone of the limb and of the limbs it touches.
         A path that wandered into the other limb leaves its own limb's surface
         unexplained and is refused.
+    trunk_surface : (k, 3) array_like of float, optional
+        Points of the trunk's surface expected in this frame (the reference
+        frame's trunk segment moved with the trunk, :func:`trunk_surface_points`).
+        When given, a limb's region is every vertex labelled as any limb plus
+        the trunk-labelled vertices farther than ``trunk_margin`` from that
+        surface (a forearm lying on the trunk sticks out of it), the other leg
+        excepted for a leg: mislabelling between limbs, and limbs labelled as
+        trunk, no longer cut the limb short.
+    trunk_margin : float
+        Fraction of the height; see ``trunk_surface``.
     min_area_fraction : float
         See :func:`follow_band_path`.
 
@@ -382,6 +425,18 @@ def fused_limb_skeletons(vertices, faces, labels, skeleton: Skeleton, *, fused_r
     near_torso = np.zeros(len(v), bool)
     for x, y in ((0, 1), (1, 0)):
         near_torso[e[torso[e[:, y]], x]] = True
+    free = None
+    if trunk_surface is not None:
+        from scipy.spatial import cKDTree
+
+        ts_pts = validate_points(trunk_surface, what="trunk surface points")
+        d_trunk, _ = cKDTree(ts_pts).query(v, k=1, distance_upper_bound=trunk_margin * height)
+        limb_label = (lab > 0) & (lab != PART_IDS["head"]) & ~torso
+        free = limb_label | (torso & ~np.isfinite(d_trunk))
+        torso = torso & ~free
+        near_torso = np.zeros(len(v), bool)
+        for x, y in ((0, 1), (1, 0)):
+            near_torso[e[torso[e[:, y]], x]] = True
     out = skeleton.copy()
     paths: dict[str, LimbPath] = {}
     skipped: dict[str, str] = {}
@@ -389,8 +444,14 @@ def fused_limb_skeletons(vertices, faces, labels, skeleton: Skeleton, *, fused_r
         if g not in allowed or not partners[g]:
             continue
         own = np.isin(lab, [PART_IDS[p] for p in SUBPARTS[g]])
-        region = np.isin(lab, [PART_IDS[p] for m in [g, *partners[g]] for p in SUBPARTS[m]])
-        if bone_margin > 0:
+        if free is not None:
+            other_leg = {"l_leg": "r_leg", "r_leg": "l_leg"}.get(g)
+            region = free.copy()
+            if other_leg:
+                region &= ~np.isin(lab, [PART_IDS[p] for p in SUBPARTS[other_leg]])
+        else:
+            region = np.isin(lab, [PART_IDS[p] for m in [g, *partners[g]] for p in SUBPARTS[m]])
+        if bone_margin > 0 and free is None:
             # trunk-labelled surface close to the limb's current bones is taken in: a forearm lying
             # against the trunk is often labelled trunk, which would cut the limb's bands short
             names0 = (root_name,) + chain
@@ -448,4 +509,4 @@ def fused_limb_skeletons(vertices, faces, labels, skeleton: Skeleton, *, fused_r
 
 
 __all__ = ["LIMB_CHAINS", "LimbPath", "FusedLimbSkeletons", "follow_band_path", "fit_chain_to_path",
-           "fused_limb_skeletons"]
+           "fused_limb_skeletons", "trunk_surface_points"]

@@ -186,3 +186,38 @@ def test_the_meshset_filter_adds_the_re_extracted_skeleton_and_paths(touch_frame
         ms.set_current_mesh(0)
         ms.compute_skeleton_by_geodesic_bands_in_fused_regions(skeleton_file=str(tmp_path / "wrong.json"),
                                                               band_width=2.0)
+
+
+def test_with_the_trunk_surface_a_limb_hidden_by_wrong_labels_is_found(touch_frame):
+    """Labels made with a wrong skeleton give the forearm to the trunk; the trunk's surface moved from
+    frame 1 tells the limb apart from the trunk without the labels."""
+    from meshlab_filters.extract_fused_limb_skeletons import trunk_surface_points
+    from meshlab_filters.realign_skeleton import realignment_reference
+    from meshlab_filters.segment_by_skeleton import mesh_topology, segment_by_skeleton
+    from meshlab_filters.synthetic import generate_frame
+
+    first = generate_frame(1, motion="touch", frames=40, vertices=8000)
+    ref = realignment_reference(first.vertices, first.labels, first.skeleton, max_points=100000)
+    fr = touch_frame
+    truth = fr.skeleton
+    h = truth.height()
+    wrong = truth
+    for g in ("l_arm", "r_arm"):
+        root, chain = LIMB_CHAINS[g]
+        wrong = _rotate_chain(wrong, root, chain, np.radians(20))
+    topo = mesh_topology(fr.vertices, fr.faces)
+    labels = segment_by_skeleton(fr.vertices, fr.faces, wrong, topology=topo).labels
+    by_labels = fused_limb_skeletons(fr.vertices, fr.faces, labels, wrong, topology=topo, keep_better_fit=False)
+    by_trunk = fused_limb_skeletons(fr.vertices, fr.faces, labels, wrong, topology=topo, keep_better_fit=False,
+                                    trunk_surface=trunk_surface_points(ref, truth), trunk_margin=0.015)
+    assert {"l_arm", "r_arm"} <= set(by_trunk.limbs), repr(by_trunk)
+    for g in ("l_arm", "r_arm"):
+        for j in LIMB_CHAINS[g][1][:2]:  # elbow and wrist
+            err = np.linalg.norm(by_trunk.skeleton[j] - truth[j]) / h
+            assert err < 0.03 and err < 0.3 * np.linalg.norm(wrong[j] - truth[j]) / h, j
+            if g in by_labels.limbs:
+                assert err <= np.linalg.norm(by_labels.skeleton[j] - truth[j]) / h + 0.005
+    with pytest.raises(FilterParameterError, match="trunk templates"):
+        from meshlab_filters.realign_skeleton import RealignmentReference
+
+        trunk_surface_points(RealignmentReference(truth, truth.bone_lengths()), truth)
