@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _mesh_kernels as _kernels
 from .errors import InvalidMeshError
 from .mesh_data import MeshData
 
@@ -109,11 +110,10 @@ def check_frame(vertices, faces, *, vertex_colors=None, name: str | None = None,
             repairs.append(f"removed {int(zero.sum())} zero-area faces")
             ff = ff[~zero]
     if len(ff):
-        key = np.sort(ff, axis=1)
-        _, first = np.unique(key, axis=0, return_index=True)
+        first = _kernels.first_row_occurrences(np.sort(ff, axis=1), len(v))  # np.unique(axis=0) is ~100x slower
         if len(first) < len(ff):
             repairs.append(f"removed {len(ff) - len(first)} duplicate faces")
-            ff = ff[np.sort(first)]
+            ff = ff[first]
     if len(ff) < min_faces:
         raise FrameRefused(f"{name}: only {len(ff)} usable faces (need at least {min_faces} for a body)")
     used = np.zeros(len(v), bool)
@@ -138,7 +138,7 @@ def check_frame(vertices, faces, *, vertex_colors=None, name: str | None = None,
         repairs.append("faces were inside out (normals pointing inwards): flipped")
     # non-manifold edges: reported; the cleanup preset repairs them
     edges = np.sort(np.vstack([nf[:, [0, 1]], nf[:, [1, 2]], nf[:, [2, 0]]]), axis=1)
-    _, counts = np.unique(edges, axis=0, return_counts=True)
+    counts = _kernels.unique_row_counts(edges, len(nv))
     nonmanifold = int((counts > 2).sum())
     if nonmanifold:
         warnings.append(f"{nonmanifold} non-manifold edges (the cleanup preset repairs them)")

@@ -37,8 +37,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
+from . import _mesh_kernels as _kernels
 from .body_model import (BONE_JOINT_INDICES, BONE_PART_IDS, N_PARTS, PART_IDS, PART_NAMES,
                          SUBPART_OF, SUBPARTS, UNASSIGNED, parts_adjacent)
 from .errors import FilterParameterError, InvalidMeshError
@@ -126,17 +126,14 @@ def mesh_topology(vertices, faces) -> MeshTopology:
     """
     v, f = validate_mesh(vertices, faces)
     n, m = len(v), len(f)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    e.sort(axis=1)
-    e = e[e[:, 0] != e[:, 1]]
-    key = np.unique(e[:, 0] * n + e[:, 1])
+    key = _kernels.unique_edge_keys(f, n)           # = np.unique of the sorted edge keys, faster
     e = np.stack([key // n, key % n], axis=1)
     rows = np.r_[e[:, 0], e[:, 1]]
     cols = np.r_[e[:, 1], e[:, 0]]
-    order = np.argsort(rows, kind="stable")
+    order = _kernels.stable_argsort(rows)
     indptr = np.searchsorted(rows[order], np.arange(n + 1))
     adj = sp.csr_matrix((np.ones(len(rows), np.float32), cols[order], indptr), shape=(n, n))
-    fo = np.argsort(f.ravel(), kind="stable")
+    fo = _kernels.stable_argsort(f.ravel())
     inc = sp.csr_matrix((np.ones(3 * m, np.float32), fo // 3, np.searchsorted(f.ravel()[fo], np.arange(n + 1))),
                         shape=(n, m))
     cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
@@ -150,14 +147,6 @@ def mesh_topology(vertices, faces) -> MeshTopology:
 
 # ---------------------------------------------------------------------------
 # 4.2.1 distance computation
-def _dot3(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``x @ y.T`` for ``(n, 3)`` and ``(k, 3)`` without BLAS (whose threads cost more than they save here)."""
-    out = np.multiply(x[:, 0:1], y[None, :, 0])
-    out += x[:, 1:2] * y[None, :, 1]
-    out += x[:, 2:3] * y[None, :, 2]
-    return out
-
-
 def vertex_bone_distances(vertices, joints, *, vertex_normals=None, inward_rays: bool = True,
                           inward_cosine: float = 0.65) -> np.ndarray:
     """Distance from every vertex to every bone, counting only inward rays.
@@ -200,64 +189,37 @@ def vertex_bone_distances(vertices, joints, *, vertex_normals=None, inward_rays:
     v = np.asarray(vertices, np.float64)
     j = joints.joints if isinstance(joints, Skeleton) else np.asarray(joints, np.float64)
     a, b = j[_BONE_IDX[:, 0]], j[_BONE_IDX[:, 1]]
-    d = b - a
-    l2 = np.einsum("ij,ij->i", d, d)
-    va = _dot3(v, d)
-    va -= np.einsum("ij,ij->i", a, d)[None, :]                     # (v - a) . d
-    t = va / l2[None, :]
-    # how far the foot of the perpendicular lies beyond the bone (0 inside): breaks the exact ties
-    # of two bones meeting at a joint in favour of the bone the vertex lies beside rather than beyond
-    inv_len = 1.0 / np.sqrt(l2)[None, :]
-    overshoot = np.maximum(-va, 0.0) * inv_len + np.maximum(va - l2[None, :], 0.0) * inv_len
-    np.clip(t, 0.0, 1.0, out=t)
-    # |v - a - t d|^2 = |v - a|^2 - 2 t (v - a).d + t^2 |d|^2 = |v - a|^2 - t (2 (v - a).d - t |d|^2)
-    dist = _dot3(v, -2.0 * a)
-    dist += np.einsum("ij,ij->i", v, v)[:, None]
-    dist += np.einsum("ij,ij->i", a, a)[None, :]
-    va *= 2.0
-    va -= t * l2[None, :]
-    va *= t
-    dist -= va
-    np.maximum(dist, 0.0, out=dist)
-    np.sqrt(dist, out=dist)
-    dist *= 1.0 + 1e-7 * overshoot / np.maximum(dist, 1e-300)
-    if inward_rays:
-        if vertex_normals is None:
-            raise InvalidMeshError("inward rays need vertex normals; pass vertex_normals or inward_rays=False")
-        nrm = np.asarray(vertex_normals, np.float64)
-        # (a + t d - v) . n > 0: the bone lies on the outer side of the vertex
-        ray = _dot3(nrm, d)
-        ray *= t
-        ray += _dot3(nrm, a)
-        ray -= np.einsum("ij,ij->i", v, nrm)[:, None]
-        outward = ray > -inward_cosine * dist
-        none = outward.all(axis=1)
-        if none.any():                      # no bone inside the cone: the half-space test alone
-            outward[none] = ray[none] > 0.0
-            outward[outward.all(axis=1)] = False      # a bad normal: plain distances
-        dist[outward] = np.inf
-    return dist
+    if inward_rays and vertex_normals is None:
+        raise InvalidMeshError("inward rays need vertex normals; pass vertex_normals or inward_rays=False")
+    nrm = np.asarray(vertex_normals, np.float64) if inward_rays else None
+    # |v - a - t d| with t the clipped foot of the perpendicular, times 1 + 1e-7 overshoot / distance
+    # (how far the foot lies beyond the bone: breaks the exact ties of two bones meeting at a joint in
+    # favour of the bone the vertex lies beside), and (a + t d - v) . n > 0 when the bone lies on the
+    # outer side of the vertex; computed block by block, the last call's terms reused when mesh,
+    # normals and skeleton are the same (_mesh_kernels.cached_bone_distance_terms)
+    dist, ray = _kernels.cached_bone_distance_terms(v, a, b, nrm)
+    if not inward_rays:
+        return dist.copy(order="K")
+    # no bone inside the cone: the half-space test alone; a bad normal (every bone outward): plain distances
+    return _kernels.apply_inward_rays(dist, ray, inward_cosine)
 
 
 def part_distances(bone_distances: np.ndarray) -> np.ndarray:
     """Reduce ``(n, 19)`` bone distances to ``(n, 15)`` part distances (min over a part's bones)."""
     starts = np.flatnonzero(np.r_[True, _BONE_PART[1:] != _BONE_PART[:-1]])
-    return np.minimum.reduceat(bone_distances, starts, axis=1)
+    return _kernels.min_over_column_groups(bone_distances, starts)     # = np.minimum.reduceat(..., axis=1)
 
 
 # ---------------------------------------------------------------------------
 # 4.2.2 filtering
 def label_patches(labels: np.ndarray, topology: MeshTopology) -> tuple[int, np.ndarray]:
-    """Connected patches of equal non-zero label: ``(count, patch id per vertex)`` (-1 for label 0)."""
-    e = topology.edges
-    la, lb = labels[e[:, 0]], labels[e[:, 1]]
-    keep = (la == lb) & (la != UNASSIGNED)
-    n = len(labels)
-    g = sp.coo_matrix((np.ones(int(keep.sum()), np.int8), (e[keep, 0], e[keep, 1])), shape=(n, n))
-    count, comp = connected_components(g, directed=False)
-    comp = comp.astype(np.int64)
-    comp[labels == UNASSIGNED] = -1
-    return count, comp
+    """Connected patches of equal non-zero label: ``(count, patch id per vertex)`` (-1 for label 0).
+
+    Patches are numbered in the order of their smallest vertex index (a CSR
+    graph of the equal-label edges, the last answer remembered:
+    :func:`meshlab_filters._mesh_kernels.label_patches`).
+    """
+    return _kernels.label_patches(np.asarray(labels), topology)
 
 
 def keep_largest_patches(labels: np.ndarray, topology: MeshTopology, *, groups: np.ndarray | None = None,
@@ -320,13 +282,6 @@ def keep_largest_patches(labels: np.ndarray, topology: MeshTopology, *, groups: 
     return out
 
 
-def _face_labels(labels: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Label of every face: the label shared by at least two of its vertices (0 if none)."""
-    l0, l1, l2 = labels[faces[:, 0]], labels[faces[:, 1]], labels[faces[:, 2]]
-    fl = np.where((l0 == l1) | (l0 == l2), l0, np.where(l1 == l2, l1, UNASSIGNED))
-    return fl
-
-
 def relabel_from_neighbours(labels: np.ndarray, topology: MeshTopology, *, allowed: np.ndarray | None = None,
                             n_labels: int = N_PARTS + 1, max_rounds: int = 10_000) -> np.ndarray:
     """Relabel unassigned vertices (label 0) from their neighbours, front by front.
@@ -355,60 +310,9 @@ def relabel_from_neighbours(labels: np.ndarray, topology: MeshTopology, *, allow
     ----------
     .. [1] Lee 2008, section 4.2.2 and Fig. 4.6.
     """
-    lab = labels.copy()
-    faces = topology.faces
-    n = len(lab)
-    un = lab == UNASSIGNED
-    if not un.any():
-        return lab
-    # patches of unassigned vertices, for the per-patch case-2 rule
-    e = topology.edges
-    keep = un[e[:, 0]] & un[e[:, 1]]
-    _, upatch = connected_components(sp.coo_matrix((np.ones(int(keep.sum()), np.int8), (e[keep, 0], e[keep, 1])), shape=(n, n)),
-                                     directed=False)
-    for _ in range(max_rounds):
-        un = lab == UNASSIGNED
-        if not un.any():
-            break
-        frontier = un & (topology.adjacency @ (~un).astype(np.float32) > 0)
-        idx = np.flatnonzero(frontier)
-        if not len(idx):
-            break
-        # case 1: labels of the labelled faces around each frontier vertex
-        inc = topology.incidence[idx]
-        row = np.repeat(np.arange(len(idx)), np.diff(inc.indptr))
-        fl = _face_labels(lab, faces[inc.indices])
-        keep = fl > 0
-        counts1 = np.bincount(row[keep] * n_labels + fl[keep], minlength=len(idx) * n_labels)
-        counts1 = counts1.reshape(len(idx), n_labels).astype(np.float32)
-        # case 2: labels of the neighbouring vertices
-        adj = topology.adjacency[idx]
-        row = np.repeat(np.arange(len(idx)), np.diff(adj.indptr))
-        nl = lab[adj.indices]
-        keep = nl > 0
-        counts2 = np.bincount(row[keep] * n_labels + nl[keep], minlength=len(idx) * n_labels)
-        counts2 = counts2.reshape(len(idx), n_labels).astype(np.float32)
-        if allowed is not None:
-            counts1 *= allowed[idx]
-            counts2 *= allowed[idx]
-        counts1[:, 0] = counts2[:, 0] = 0
-        has1 = counts1.max(axis=1) > 0
-        has2 = counts2.max(axis=1) > 0
-        patch_has1 = np.bincount(upatch[idx], weights=has1, minlength=upatch.max() + 1) > 0
-        use2 = ~has1 & has2 & ~patch_has1[upatch[idx]]
-        new = np.zeros(len(idx), np.int64)
-        new[has1] = counts1[has1].argmax(axis=1)
-        new[use2] = counts2[use2].argmax(axis=1)
-        moved = new > 0
-        if not moved.any():
-            # patches whose case-1 vertices are all blocked: fall back to case 2
-            use2 = ~has1 & has2
-            new[use2] = counts2[use2].argmax(axis=1)
-            moved = new > 0
-            if not moved.any():
-                break
-        lab[idx[moved]] = new[moved]
-    return lab
+    # the rounds run on the unassigned vertices and their rings only (_mesh_kernels.relabel_from_neighbours)
+    return _kernels.relabel_from_neighbours(np.asarray(labels), topology, allowed=allowed, n_labels=n_labels,
+                                            max_rounds=max_rounds)
 
 
 # ---------------------------------------------------------------------------
@@ -747,7 +651,7 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
 
     if hierarchy:
         # level 1: subparts
-        sdist = np.minimum.reduceat(pdist, np.flatnonzero(np.r_[True, np.diff(SUBPART_OF_PART_ID[1:]) != 0]), axis=1)
+        sdist = _kernels.min_over_column_groups(pdist, np.flatnonzero(np.r_[True, np.diff(SUBPART_OF_PART_ID[1:]) != 0]))
         sub = sdist.argmin(axis=1) + 1
         groups = None
         if intersections:
