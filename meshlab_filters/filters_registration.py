@@ -13,7 +13,7 @@ import numpy as np
 from . import adapter
 from .body_model import N_PARTS
 from .curvature_features import compute_curvature_features, compute_vertex_normals, smooth_vertex_normals
-from .errors import InvalidMeshError
+from .errors import FilterParameterError, InvalidMeshError
 from .registration import ERRORS, UPDATES, ICPCriteria, apply_transform, register_icp
 from .registry import Param, custom_filter
 
@@ -103,10 +103,14 @@ def _curvature_feature_filter(ms, *, percentile, per_part, normal_smoothing):
               "Pairs farther than this are ignored (0 = no limit)"),
         Param("normal_scale", "float", -1.0,
               "Weight of normals in the correspondence search, relative to the source size (-1 = default of the error)"),
+        Param("refinement_iterations", "int", 0,
+              "After convergence on the features (or selection), at most this many updates with all source "
+              "vertices (0 = features only, as the thesis)"),
     ],
 )
 def _normal_weighted_icp_filter(ms, *, reference_mesh, source_mesh, error, update, feature_percentile, use_selection,
-                                max_iterations, relative_error_change, max_correspondence_distance, normal_scale):
+                                max_iterations, relative_error_change, max_correspondence_distance, normal_scale,
+                                refinement_iterations=0):
     if reference_mesh == source_mesh:
         raise InvalidMeshError(f"reference_mesh and source_mesh are the same layer ({source_mesh}); expected two layers")
     ref_mesh, src_mesh = ms.mesh(reference_mesh), ms.mesh(source_mesh)
@@ -130,7 +134,13 @@ def _normal_weighted_icp_filter(ms, *, reference_mesh, source_mesh, error, updat
     N = n_src[sel] @ M_src[:3, :3].T
     Q = apply_transform(M_ref, ref.vertices)
     NQ = n_ref @ M_ref[:3, :3].T
-    res = register_icp(P, N, Q, NQ, error=error,
+    refine = {}
+    if refinement_iterations > 0 and not sel.all():
+        refine = dict(refinement_points=apply_transform(M_src, src.vertices), refinement_normals=n_src @ M_src[:3, :3].T,
+                      refinement_iterations=int(refinement_iterations))
+    elif refinement_iterations < 0:
+        raise FilterParameterError(f"refinement_iterations: expected an integer >= 0, got {refinement_iterations}")
+    res = register_icp(P, N, Q, NQ, error=error, **refine,
                        criteria=ICPCriteria(max_iterations=max_iterations, relative_error_change=relative_error_change),
                        max_correspondence_distance=max_correspondence_distance if max_correspondence_distance > 0 else math.inf,
                        normal_scale=None if normal_scale < 0 else normal_scale,

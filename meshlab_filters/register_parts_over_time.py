@@ -50,7 +50,7 @@ from .body_model import MAIN_BONE, PART_IDS, PART_NAMES
 from .curvature_features import (compute_vertex_normals, matched_feature_thresholds, smooth_vertex_normals,
                                  surface_curvature_feature)
 from .errors import FilterParameterError, InvalidMeshError, InvalidSkeletonError
-from .registration import ICPCriteria, register_icp, rigid_fit, rotation_angle_degrees
+from .registration import ICPCriteria, register_icp, register_twist, rigid_fit, rotation_angle_degrees
 from .skeleton import Skeleton
 from .validation import validate_per_vertex, validate_vertices
 
@@ -65,8 +65,16 @@ REGISTRATION_KEY = "registration"
 UNMEASURED_KEY = "unmeasured_rotations"
 #: Normal-smoothing iterations before eq. 6.1 in the sequence registration (0 = as published).
 DEFAULT_NORMAL_SMOOTHING = 20
-#: Normal-smoothing iterations of the normals used by the ICP objective (not by eq. 6.1).
-DEFAULT_OBJECTIVE_NORMAL_SMOOTHING = 0
+#: Normal-smoothing iterations of the normals used by the ICP objective (not by eq. 6.1); was 0 before the
+#: follow-up of issue 6 (see ``docs/benchmarks/registration.md``, "Follow-up").
+DEFAULT_OBJECTIVE_NORMAL_SMOOTHING = 10
+#: ICP updates with the refinement set of the part after the feature stage (0 = the thesis: features only).
+DEFAULT_REFINEMENT_ITERATIONS = 1
+#: Percentage of lowest eq. 6.1 per part used by the refinement updates (100 = all the part's vertices).
+DEFAULT_REFINEMENT_PERCENTILE = 50.0
+#: The long limb segments (for ``twist_only_parts="limbs"``).
+LIMB_PARTS = ("l_upper_arm", "l_lower_arm", "r_upper_arm", "r_lower_arm",
+              "l_upper_leg", "l_lower_leg", "r_upper_leg", "r_lower_leg")
 #: Parts with fewer vertices in a frame are not registered in that frame.
 MIN_PART_VERTICES = 10
 #: Kinematic parent of each part: its measured rotation step is the first start of the child's ICP.
@@ -319,6 +327,19 @@ def _worst_links(links: dict, M: np.ndarray, threshold: float) -> list:
     return out
 
 
+def _curvatures(V, faces, normals, normal_smoothing) -> list:
+    return [surface_curvature_feature(v, f, vertex_normals=nm, normal_smoothing=normal_smoothing)
+            for v, f, nm in zip(V, faces, normals)]
+
+
+def _lowest_per_part(C, L, percentile) -> list:
+    """Per frame, the vertices whose eq. 6.1 value is in the lowest ``percentile`` % of their part (one threshold per part)."""
+    thr = matched_feature_thresholds(C, L, percentile=percentile)
+    keys = np.array(sorted(thr))
+    vals = np.array([thr[k] for k in keys])
+    return [c <= vals[np.searchsorted(keys, lab)] for c, lab in zip(C, L)]
+
+
 def _part_order(parts) -> list:
     """Parents before children (so that a child can start from its parent's measured step)."""
     def depth(q):
@@ -337,7 +358,10 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
                              max_link_disagreement: float | None = 10.0,
                              keep_skeleton_joints: bool = False,
                              normal_smoothing: int = DEFAULT_NORMAL_SMOOTHING,
-                             objective_normal_smoothing: int = DEFAULT_OBJECTIVE_NORMAL_SMOOTHING) -> TemporalRegistration:
+                             objective_normal_smoothing: int | None = None,
+                             refinement_iterations: int = DEFAULT_REFINEMENT_ITERATIONS,
+                             refinement_percentile: float | None = None,
+                             twist_only_parts=()) -> TemporalRegistration:
     """Register every part of every frame to the same part in frames ``n±1 ... n±t``.
 
     Parameters
@@ -390,10 +414,36 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
         that do not move with the part (per-step error 1.29° against 1.04° on
         the procedural body, chosen there; 0.83° against 0.61° on the MakeHuman
         body, see ``docs/benchmarks/registration.md``).
-    objective_normal_smoothing : int
+    objective_normal_smoothing : int, optional
         Normal-smoothing iterations (1-ring averages) of the normals the ICP
         uses (weights, tangent planes), needs ``faces``; 0 = the given or
         computed vertex normals. The features always use ``normal_smoothing``.
+        Default: :data:`DEFAULT_OBJECTIVE_NORMAL_SMOOTHING` (10) when ``faces``
+        are given, otherwise 0.
+    refinement_iterations : int
+        After the ICP has converged on the part's features, at most this many
+        further updates with a larger set of the part's vertices as the source
+        (``refinement_percentile``; ``refinement_points`` of
+        :func:`~meshlab_filters.registration.register_icp`). Default
+        :data:`DEFAULT_REFINEMENT_ITERATIONS` (1). ``0`` together with
+        ``objective_normal_smoothing=0`` is the thesis' method (features only,
+        unsmoothed normals), the default before the follow-up of issue 6.
+        Measured on the head of ``turn360`` with ``t = 2`` (ground-truth
+        labels and joints), revision 2 → follow-up defaults: per-step error
+        0.93° → 0.78° (procedural body), 0.51° → 0.47° (MakeHuman);
+        accumulated error at frame 40 0.50° → 0.90° and 1.41° → 0.93°
+        (``docs/benchmarks/registration.md``, "Follow-up").
+    refinement_percentile : float in (0, 100], optional
+        The refinement source: the lowest ``refinement_percentile`` percent of
+        eq. 6.1 per part (same thresholding as ``percentile``); 100 = all the
+        part's vertices. Default :data:`DEFAULT_REFINEMENT_PERCENTILE` (50)
+        when ``faces`` are given, otherwise 100.
+    twist_only_parts : iterable of str or "limbs"
+        Parts registered with :func:`~meshlab_filters.registration.register_twist`:
+        the bone swing and position come from the skeleton and the ICP solves
+        only for the rotation about the bone of the target frame (one degree
+        of freedom). ``"limbs"`` = :data:`LIMB_PARTS`. Default: none (every
+        part by the 6-degree-of-freedom ICP, as in the thesis).
     keep_skeleton_joints : bool
         Use the skeleton's two joints of each part as its first two markers
         in every frame (only the virtual marker comes from eq. 6.4), so that
@@ -435,10 +485,16 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
         N = [np.asarray(validate_per_vertex(nm, len(v), what="vertex normals", columns=3, name=f"frame {i}"), float)
              for i, (v, nm) in enumerate(zip(V, normals))]
     NF = N  # normals of eq. 6.1
+    if objective_normal_smoothing is None:
+        objective_normal_smoothing = 0 if faces is None else DEFAULT_OBJECTIVE_NORMAL_SMOOTHING
+    if isinstance(objective_normal_smoothing, bool) or not isinstance(objective_normal_smoothing, (int, np.integer)) \
+            or objective_normal_smoothing < 0:
+        raise FilterParameterError(f"objective_normal_smoothing: expected an integer >= 0, got {objective_normal_smoothing!r}")
     if objective_normal_smoothing:
         if faces is None:
             raise InvalidMeshError("objective_normal_smoothing needs faces, got None")
         N = [smooth_vertex_normals(v, f, nm, iterations=int(objective_normal_smoothing)) for v, f, nm in zip(V, faces, NF)]
+    C = None  # eq. 6.1 per frame, computed when needed
     if feature_masks is not None:
         F = [np.asarray(validate_per_vertex(m, len(v), what="feature mask", name=f"frame {i}")).astype(bool)
              for i, (v, m) in enumerate(zip(V, feature_masks))]
@@ -447,14 +503,22 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
     else:
         if faces is None:
             raise InvalidMeshError(f"percentile={p:g} needs faces to compute the curvature features (eq. 6.1)")
-        C = [surface_curvature_feature(v, f, vertex_normals=nm, normal_smoothing=normal_smoothing)
-             for v, f, nm in zip(V, faces, NF)]
-        thr = matched_feature_thresholds(C, L, percentile=p)
-        F = []
-        for c, lab in zip(C, L):
-            keys = np.array(sorted(thr))
-            vals = np.array([thr[k] for k in keys])
-            F.append(c <= vals[np.searchsorted(keys, lab)])
+        C = _curvatures(V, faces, NF, normal_smoothing)
+        F = _lowest_per_part(C, L, p)
+    # the source of the refinement updates: the lowest refinement_percentile % of eq. 6.1, or all vertices
+    if refinement_percentile is None:
+        refinement_percentile = 100.0 if faces is None else DEFAULT_REFINEMENT_PERCENTILE
+    rp = float(refinement_percentile)
+    if not 0 < rp <= 100:
+        raise FilterParameterError(f"refinement_percentile: expected a number in (0, 100], got {refinement_percentile!r}")
+    if not refinement_iterations or rp >= 100:
+        FR = None  # all vertices of the part
+    else:
+        if faces is None:
+            raise InvalidMeshError(f"refinement_percentile={rp:g} needs faces to compute eq. 6.1")
+        if C is None:
+            C = _curvatures(V, faces, NF, normal_smoothing)
+        FR = _lowest_per_part(C, L, rp)
     if parts is None:
         present = set(np.unique(L[0]).tolist())
         parts = [q for q in PART_NAMES if PART_IDS[q] in present]
@@ -463,6 +527,15 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
         for q in parts:
             if q not in PART_IDS:
                 raise FilterParameterError(f"parts: unknown part {q!r}; expected names from {', '.join(PART_NAMES)}")
+    if isinstance(refinement_iterations, bool) or not isinstance(refinement_iterations, (int, np.integer)) \
+            or refinement_iterations < 0:
+        raise FilterParameterError(f"refinement_iterations: expected an integer >= 0, got {refinement_iterations!r}")
+    twist_parts = set(LIMB_PARTS if isinstance(twist_only_parts, str) and twist_only_parts == "limbs" else
+                      ([twist_only_parts] if isinstance(twist_only_parts, str) else twist_only_parts))
+    for q in twist_parts:
+        if q not in PART_IDS:
+            raise FilterParameterError(f"twist_only_parts: unknown part {q!r}; expected \"limbs\" or names from "
+                                       f"{', '.join(PART_NAMES)}")
     weights = {abs(k): w for k, w in temporal_weights(t).items()}
     criteria = ICPCriteria() if criteria is None else criteria
 
@@ -481,14 +554,26 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
         idx = [np.flatnonzero(lab == pid) for lab in L]
         ok = [len(i) >= MIN_PART_VERTICES for i in idx]
         src = [i[F[f][i]] if len(i[F[f][i]]) >= 3 else i for f, i in enumerate(idx)]
+        fine = idx if FR is None else [i[FR[f][i]] if len(i[FR[f][i]]) >= len(s) else i
+                                       for f, (i, s) in enumerate(zip(idx, src))]
         parent = PARENT_PART.get(part)
         parent_R = rotations if parent in parts else None
         links: dict = {}
 
         def icp(n, m, init):
             s_i, d_i = src[n], idx[m]
-            res = register_icp(V[n][s_i], N[n][s_i], V[m][d_i], N[m][d_i], init=init, error=error,
-                               criteria=criteria, normal_scale=normal_scale, update=update)
+            refine = {} if not refinement_iterations or len(s_i) >= len(fine[n]) else dict(
+                refinement_points=V[n][fine[n]], refinement_normals=N[n][fine[n]],
+                refinement_iterations=int(refinement_iterations))
+            if part in twist_parts:
+                # the bone from the skeleton (swing and position), the twist guess from init; solve the twist only
+                a1, b1 = bones[m]
+                res = register_twist(V[n][s_i], N[n][s_i], V[m][d_i], N[m][d_i], axis_point=(a1 + b1) / 2.0,
+                                     axis_direction=b1 - a1, init=_predicted_transform(bones[n], bones[m], init[:3, :3]),
+                                     criteria=criteria, **refine)
+            else:
+                res = register_icp(V[n][s_i], N[n][s_i], V[m][d_i], N[m][d_i], init=init, error=error,
+                                   criteria=criteria, normal_scale=normal_scale, update=update, **refine)
             return res, _link_failed(res, V[n][idx[n]], V[m][d_i])
 
         # consecutive links first, then longer links chained from them
@@ -594,8 +679,14 @@ def _natural_key(name: str):
 
 def _params_record(window: int, percentile: float, error: str, normal_scale, criteria: ICPCriteria,
                    update=None, keep_skeleton_joints: bool = False,
-                   normal_smoothing: int = DEFAULT_NORMAL_SMOOTHING) -> dict:
-    return {"method": "normal-weighted ICP, multi-temporal (thesis 6.3)", "version": 3,
+                   normal_smoothing: int = DEFAULT_NORMAL_SMOOTHING,
+                   objective_normal_smoothing: int = DEFAULT_OBJECTIVE_NORMAL_SMOOTHING,
+                   refinement_iterations: int = DEFAULT_REFINEMENT_ITERATIONS,
+                   refinement_percentile: float = DEFAULT_REFINEMENT_PERCENTILE) -> dict:
+    return {"refinement_percentile": float(refinement_percentile),
+            "method": "normal-weighted ICP, multi-temporal (thesis 6.3)", "version": 4,
+            "objective_normal_smoothing": int(objective_normal_smoothing),
+            "refinement_iterations": int(refinement_iterations),
             "max_link_disagreement": 10.0, "keep_skeleton_joints": bool(keep_skeleton_joints),
             "normal_smoothing": int(normal_smoothing), "window": int(window),
             "features": float(percentile), "error": error, "update": update,
@@ -608,7 +699,10 @@ def register_tracked_folder(out_dir, *, window: int = 2, percentile: float = 20.
                             error: str = "normal_weighted", criteria: ICPCriteria | None = None,
                             normal_scale: float | None = None, update: str | None = None, parts=None,
                             keep_skeleton_joints: bool = False,
-                            normal_smoothing: int = DEFAULT_NORMAL_SMOOTHING) -> dict:
+                            normal_smoothing: int = DEFAULT_NORMAL_SMOOTHING,
+                            objective_normal_smoothing: int = DEFAULT_OBJECTIVE_NORMAL_SMOOTHING,
+                            refinement_iterations: int = DEFAULT_REFINEMENT_ITERATIONS,
+                            refinement_percentile: float = DEFAULT_REFINEMENT_PERCENTILE) -> dict:
     """Run :func:`register_parts_over_time` on a tracked output folder and update its skeletons.
 
     Reads ``meshes/<stem>.ply`` (vertex quality = part id) and
@@ -630,6 +724,7 @@ def register_tracked_folder(out_dir, *, window: int = 2, percentile: float = 20.
     force : bool
         Recompute and rewrite every frame.
     error, criteria, normal_scale, update, parts, keep_skeleton_joints, normal_smoothing
+    objective_normal_smoothing, refinement_iterations, refinement_percentile
         As in :func:`register_parts_over_time`.
 
     Returns
@@ -649,7 +744,7 @@ def register_tracked_folder(out_dir, *, window: int = 2, percentile: float = 20.
     criteria = ICPCriteria() if criteria is None else criteria
     _check_window(window)
     record = _params_record(window, percentile, error, normal_scale, criteria, update, keep_skeleton_joints,
-                            normal_smoothing)
+                            normal_smoothing, objective_normal_smoothing, refinement_iterations, refinement_percentile)
     stems = sorted((p.stem for p in sk_dir.glob("*.json") if not p.name.startswith(".")), key=_natural_key)
     if not stems:
         raise InvalidMeshError(f"{sk_dir}: no skeleton files")
@@ -672,7 +767,10 @@ def register_tracked_folder(out_dir, *, window: int = 2, percentile: float = 20.
         L.append(np.rint(data.vertex_quality).astype(np.int64))
     reg = register_parts_over_time(V, None, L, skeletons, faces=Fc, window=window, percentile=percentile,
                                    parts=parts, error=error, criteria=criteria, normal_scale=normal_scale, update=update,
-                                   keep_skeleton_joints=keep_skeleton_joints, normal_smoothing=normal_smoothing)
+                                   keep_skeleton_joints=keep_skeleton_joints, normal_smoothing=normal_smoothing,
+                                   objective_normal_smoothing=objective_normal_smoothing,
+                                   refinement_iterations=refinement_iterations,
+                                   refinement_percentile=refinement_percentile)
     written = 0
     for f, (s, sk) in enumerate(zip(stems, skeletons)):
         if done[f] and not force:

@@ -34,6 +34,14 @@ The loop stops when the disparity has stabilised (relative change below
 :attr:`ICPCriteria.relative_error_change`) or after
 :attr:`ICPCriteria.max_iterations` updates. Results are deterministic.
 
+Optionally (``refinement_points``) the loop converged on the features is
+followed by a few updates with a larger source set of the same part (e.g.
+its lowest 50 % of eq. 6.1, or all its vertices): the features make the
+registration fast and keep it out of the sliding minima, the larger set
+averages out the per-frame noise of the features (follow-up of issue 6).
+:func:`register_twist` is the same ICP restricted to a rotation about a
+given axis (the twist of a limb about its tracked bone).
+
 References
 ----------
 .. [1] P. J. Besl and N. D. McKay, "A method for registration of 3-D shapes",
@@ -61,7 +69,7 @@ from .validation import validate_per_vertex, validate_points
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ERRORS", "UPDATES", "ICPCriteria", "RegistrationResult", "register_icp", "rigid_fit",
+__all__ = ["ERRORS", "UPDATES", "ICPCriteria", "RegistrationResult", "register_icp", "register_twist", "rigid_fit",
            "rotation_angle_degrees", "make_transform", "apply_transform"]
 
 #: Error (disparity) definitions accepted by :func:`register_icp`.
@@ -87,10 +95,16 @@ class ICPCriteria:
         poses before it: the correspondences may cycle between two or three
         sets, :data:`CYCLE_LENGTH`). ``0`` disables it (then only an exactly
         repeated error, or ``max_iterations``, stops the loop).
+    coarse_relative_error_change : float, optional
+        The same stop for the feature stage when a refinement stage follows
+        (``refinement_points`` of :func:`register_icp`): the refinement
+        finishes the job, so the feature stage may stop earlier. Default
+        ``None``: ``COARSE_FACTOR`` (10) × ``relative_error_change``.
     """
 
     max_iterations: int = 50
     relative_error_change: float = 1e-3
+    coarse_relative_error_change: float | None = None
 
     def __post_init__(self):
         if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer)) or self.max_iterations < 0:
@@ -98,6 +112,15 @@ class ICPCriteria:
         r = self.relative_error_change
         if isinstance(r, bool) or not isinstance(r, (int, float, np.floating)) or not math.isfinite(r) or r < 0:
             raise FilterParameterError(f"ICPCriteria.relative_error_change: expected a finite number >= 0, got {r!r}")
+        c = self.coarse_relative_error_change
+        if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float, np.floating)) or not math.isfinite(c) or c < 0):
+            raise FilterParameterError(f"ICPCriteria.coarse_relative_error_change: expected None or a finite number >= 0, got {c!r}")
+
+    @property
+    def coarse_tolerance(self) -> float:
+        """Relative error change that stops the feature stage when a refinement follows."""
+        c = self.coarse_relative_error_change
+        return COARSE_FACTOR * self.relative_error_change if c is None else float(c)
 
 
 @dataclass(frozen=True, eq=False)
@@ -237,6 +260,8 @@ def _rotation_from_vector(w) -> np.ndarray:
     return np.eye(3) + math.sin(theta) * K + (1 - math.cos(theta)) * (K @ K)
 
 
+#: Default coarse (feature-stage) tolerance, as a multiple of ``ICPCriteria.relative_error_change``.
+COARSE_FACTOR = 10.0
 #: Largest rotation (radians) and translation (in source diameters) of one ICP update.
 MAX_STEP_ROTATION = math.radians(30.0)
 MAX_STEP_TRANSLATION = 0.5
@@ -325,7 +350,8 @@ def _check_transform(init) -> np.ndarray:
 def register_icp(source_points, source_normals, target_points, target_normals, *, init=None,
                  error: str = "normal_weighted", criteria: ICPCriteria | None = None,
                  max_correspondence_distance: float = math.inf, normal_scale: float | None = None,
-                 update: str | None = None) -> RegistrationResult:
+                 update: str | None = None, refinement_points=None, refinement_normals=None,
+                 refinement_iterations: int = 1) -> RegistrationResult:
     """Rigidly register a source point set onto a target point set (ICP).
 
     Parameters
@@ -372,6 +398,22 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
         needs source normals). Default: ``"svd"`` for ``"point_to_point"``,
         ``"symmetric"`` for ``"normal_weighted"``, ``"point_to_plane"`` for
         ``"point_to_plane"`` (which needs a linearised step).
+    refinement_points : (r, 3) array_like of float, optional
+        A second, larger source set (typically *all* vertices of the part
+        whose features are ``source_points``), in the same frame as
+        ``source_points``. When given, the ICP first converges on
+        ``source_points`` (the fast, robust feature stage of the thesis) and
+        then applies at most ``refinement_iterations`` further updates with
+        these points as the source (same error, update, target, KD-tree,
+        distance limit and stop rule). The reported ``error``, ``fitness``,
+        ``inlier_rmse`` and ``n_correspondences`` are those of the refinement
+        set; ``n_iterations`` counts both stages. Default: no refinement (the
+        thesis' method).
+    refinement_normals : (r, 3) array_like of float, optional
+        Normals of ``refinement_points`` (needed whenever source normals are).
+    refinement_iterations : int
+        Maximum updates of the refinement stage (default 1; ignored without
+        ``refinement_points``).
 
     Returns
     -------
@@ -398,6 +440,16 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
     (procedural body, 20 % features: 0.96° against 1.02° per pair); see
     ``docs/benchmarks/registration.md``. The thesis' SVD variant is
     ``update="svd"``.
+
+    Why a refinement stage: on the procedural visual-hull heads the error of
+    the feature stage is mostly noise of the yaw about the neck (rms 1.09°
+    about the neck axis against 0.35° off it; bias only -0.22°; consecutive
+    steps anti-correlated, i.e. each frame's hull has its own orientation
+    error). One final update with the lowest 50 % of eq. 6.1 (normals
+    smoothed over the 1-ring 10 times on both sides) averages much of it out:
+    0.96° → 0.79° mean per step on the procedural turn360 head pairs from
+    identity, 0.57° → 0.48° on MakeHuman
+    (``docs/benchmarks/registration.md``, section "Follow-up").
 
     References
     ----------
@@ -436,13 +488,23 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
     N0 = _check_normals(source_normals, len(P0), "source normals") if need_src_n else None
     NQ = _check_normals(target_normals, len(Q), "target normals") if need_tgt_n else None
     T = np.eye(4) if init is None else _check_transform(init)
+    refine = refinement_points is not None
+    if refine:
+        if isinstance(refinement_iterations, bool) or not isinstance(refinement_iterations, (int, np.integer)) \
+                or refinement_iterations < 0:
+            raise FilterParameterError(f"refinement_iterations: expected an integer >= 0, got {refinement_iterations!r}")
+        P1 = validate_points(refinement_points, what="refinement points", name="refinement")
+        if need_src_n and refinement_normals is None:
+            raise InvalidMeshError(f"error={error!r}, update={update!r} needs refinement normals, got None")
+        N1 = _check_normals(refinement_normals, len(P1), "refinement normals") if need_src_n else None
+    elif refinement_normals is not None:
+        raise FilterParameterError("refinement_normals given without refinement_points")
     lam = float(normal_scale) * float(np.linalg.norm(P0.max(axis=0) - P0.min(axis=0)))
     use_normals = lam > 0
     tree = cKDTree(np.hstack([Q, lam * NQ]) if use_normals else Q)
     bounded = math.isfinite(dmax)
-    query = np.empty((len(P0), 6 if use_normals else 3))
 
-    def evaluate(T):
+    def evaluate(T, P0, N0, query):
         R, t = T[:3, :3], T[:3, 3]
         P = P0 @ R.T + t
         N = None if N0 is None else N0 @ R.T
@@ -465,32 +527,167 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
             return P, N, d, j, np.maximum(dots, 0.0), float((np.maximum(1.0 - dots, 0.0) * d).sum())
         return P, N, d, j, None, float(np.abs(np.einsum("ij,ij->i", P - Q[j], NQ[j])).sum())
 
-    history: list = []  # errors of the previous poses, newest last
-    converged = False
-    iterations = 0
-    state = evaluate(T)
-    while True:
-        P, N, d, j, w, e = state
-        # stabilised: the error repeats that of the previous pose, or (a two- or three-pose cycle of the
-        # correspondences, seen with the symmetric step) of one of the two before it
-        if any(abs(h - e) <= criteria.relative_error_change * h for h in history[-CYCLE_LENGTH:]):
-            converged = True
-            break
-        if iterations >= criteria.max_iterations or len(d) < 3:
-            break
-        if update == "point_to_plane":
-            dT = _point_to_plane_step(P, Q[j], NQ[j], w)
-        elif update == "symmetric":
-            dT = _point_to_plane_step(P, Q[j], _symmetric_normals(N, NQ[j]), w)
-        else:
-            dT = rigid_fit(P, Q[j], w)
-        T = dT @ T
-        iterations += 1
-        history.append(e)
-        state = evaluate(T)
+    def iterate(T, P0, N0, max_iterations, tolerance):
+        """ICP loop from pose T on source (P0, N0): (T, final state, updates applied, converged)."""
+        query = np.empty((len(P0), 6 if use_normals else 3))
+        history: list = []  # errors of the previous poses, newest last
+        iterations = 0
+        state = evaluate(T, P0, N0, query)
+        while True:
+            P, N, d, j, w, e = state
+            # stabilised: the error repeats that of the previous pose, or (a two- or three-pose cycle of the
+            # correspondences, seen with the symmetric step) of one of the two before it
+            if any(abs(h - e) <= tolerance * h for h in history[-CYCLE_LENGTH:]):
+                return T, state, iterations, True
+            if iterations >= max_iterations or len(d) < 3:
+                return T, state, iterations, False
+            if update == "point_to_plane":
+                dT = _point_to_plane_step(P, Q[j], NQ[j], w)
+            elif update == "symmetric":
+                dT = _point_to_plane_step(P, Q[j], _symmetric_normals(N, NQ[j]), w)
+            else:
+                dT = rigid_fit(P, Q[j], w)
+            T = dT @ T
+            iterations += 1
+            history.append(e)
+            state = evaluate(T, P0, N0, query)
+
+    T, state, iterations, converged = iterate(T, P0, N0, criteria.max_iterations,
+                                              criteria.coarse_tolerance if refine else criteria.relative_error_change)
+    if refine:
+        T, state, extra, converged_refinement = iterate(T, P1, N1, int(refinement_iterations),
+                                                        criteria.relative_error_change)
+        iterations += extra
+        # the refinement stops on its iteration budget by design: it is converged when the feature stage was
+        converged = converged and (converged_refinement or extra == refinement_iterations)
+        P0 = P1
     P, N, d, j, w, e = state
     n_in = len(d)
     if n_in < 3:
         log.warning("ICP: only %d correspondences within %g; registration left at its last pose", n_in, dmax)
     return RegistrationResult(T, e, n_in / len(P0), float(np.sqrt(np.mean(d * d))) if n_in else 0.0,
                               iterations, converged, error, n_in)
+
+
+def register_twist(source_points, source_normals, target_points, target_normals, *, axis_point, axis_direction,
+                   init=None, criteria: ICPCriteria | None = None, max_correspondence_distance: float = math.inf,
+                   refinement_points=None, refinement_normals=None,
+                   refinement_iterations: int = 1) -> RegistrationResult:
+    """ICP restricted to a rotation about a fixed axis (the twist of a limb about its bone).
+
+    The source is first moved by ``init`` (which should already put the
+    part's bone onto the target's, e.g. the bone swing predicted from the
+    tracked skeleton); then only the angle ``theta`` of a rotation about the
+    line ``axis_point + s * axis_direction`` (target frame) is solved for, by
+    the linearised symmetric point-to-plane step on the pairs of eq. 6.3
+    (weights ``max(n_i . n_j, 0)``), one unknown instead of six. The bone
+    direction and position are therefore the skeleton's; the surface decides
+    only the rotation about the bone, the one degree of freedom segmentation
+    cannot give. Correspondences, the eq. 6.3 error, the stop rule and the
+    optional refinement stage are those of :func:`register_icp`.
+
+    Parameters
+    ----------
+    source_points, source_normals, target_points, target_normals : (n, 3) / (m, 3) array_like of float
+        As in :func:`register_icp` (normals required).
+    axis_point : (3,) array_like of float
+        A point of the twist axis, in the target frame (e.g. the bone's midpoint).
+    axis_direction : (3,) array_like of float
+        Direction of the twist axis in the target frame (e.g. the bone vector); normalised here.
+    init : (4, 4) array_like of float, optional
+        Initial rigid transform of the source (default identity).
+    criteria : ICPCriteria, optional
+    max_correspondence_distance : float
+    refinement_points, refinement_normals, refinement_iterations
+        As in :func:`register_icp`.
+
+    Returns
+    -------
+    RegistrationResult
+        ``transformation = Rot(axis, theta) @ init``.
+
+    References
+    ----------
+    .. [1] Chen and Medioni 1992 (linearised point-to-plane step); Rusinkiewicz
+       2019 (symmetric objective).
+    .. [2] N. S. Lee, 2008, thesis sections 6.2-6.3 (the rotation about the bone
+       is what the registration has to recover).
+    """
+    criteria = ICPCriteria() if criteria is None else criteria
+    if not isinstance(criteria, ICPCriteria):
+        raise FilterParameterError(f"criteria: expected an ICPCriteria, got {type(criteria).__name__}")
+    try:
+        dmax = float(max_correspondence_distance)
+    except (TypeError, ValueError):
+        dmax = float("nan")
+    if not dmax > 0:
+        raise FilterParameterError(f"max_correspondence_distance: expected a positive distance, got {max_correspondence_distance!r}")
+    c = np.asarray(axis_point, np.float64).reshape(-1)
+    a = np.asarray(axis_direction, np.float64).reshape(-1)
+    if c.shape != (3,) or a.shape != (3,) or not (np.isfinite(c).all() and np.isfinite(a).all()) or not np.linalg.norm(a) > 0:
+        raise FilterParameterError(f"axis_point, axis_direction: expected two finite 3-vectors, the direction non-zero; "
+                                   f"got shapes {c.shape} and {a.shape}")
+    a = a / np.linalg.norm(a)
+    P0 = validate_points(source_points, what="source points", name="source")
+    Q = validate_points(target_points, what="target points", name="target")
+    if source_normals is None or target_normals is None:
+        raise InvalidMeshError("register_twist needs source and target normals, got None")
+    N0 = _check_normals(source_normals, len(P0), "source normals")
+    NQ = _check_normals(target_normals, len(Q), "target normals")
+    stages = [(P0, N0, criteria.max_iterations)]
+    if refinement_points is not None:
+        if isinstance(refinement_iterations, bool) or not isinstance(refinement_iterations, (int, np.integer)) \
+                or refinement_iterations < 0:
+            raise FilterParameterError(f"refinement_iterations: expected an integer >= 0, got {refinement_iterations!r}")
+        P1 = validate_points(refinement_points, what="refinement points", name="refinement")
+        if refinement_normals is None:
+            raise InvalidMeshError("register_twist needs refinement normals, got None")
+        stages.append((P1, _check_normals(refinement_normals, len(P1), "refinement normals"), int(refinement_iterations)))
+    T = np.eye(4) if init is None else _check_transform(init)
+    tree = cKDTree(Q)
+    bounded = math.isfinite(dmax)
+
+    def evaluate(T, P0, N0):
+        P = P0 @ T[:3, :3].T + T[:3, 3]
+        N = N0 @ T[:3, :3].T
+        d, j = tree.query(P)
+        if bounded:
+            ok = d <= dmax
+            P, N, d, j = P[ok], N[ok], d[ok], j[ok]
+        dots = np.einsum("ij,ij->i", N, NQ[j])
+        return P, N, d, j, np.maximum(dots, 0.0), float((np.maximum(1.0 - dots, 0.0) * d).sum())
+
+    iterations, converged = 0, False
+    for stage, (PS, NS, budget) in enumerate(stages):
+        tolerance = criteria.coarse_tolerance if (stage == 0 and len(stages) > 1) else criteria.relative_error_change
+        history: list = []
+        state = evaluate(T, PS, NS)
+        done = 0
+        while True:
+            P, N, d, j, w, e = state
+            if any(abs(h - e) <= tolerance * h for h in history[-CYCLE_LENGTH:]):
+                stage_converged = True
+                break
+            if done >= budget or len(d) < 3:
+                stage_converged = stage > 0 and done >= budget
+                break
+            m = _symmetric_normals(N, NQ[j])
+            r = np.einsum("ij,ij->i", P - Q[j], m)
+            J = np.einsum("ij,ij->i", np.cross(a, P - c), m)
+            denom = float((w * J * J).sum())
+            theta = -float((w * J * r).sum()) / denom if denom > 0 else 0.0
+            theta = float(np.clip(theta, -MAX_STEP_ROTATION, MAX_STEP_ROTATION))
+            R = _rotation_from_vector(a * theta)
+            dT = np.eye(4)
+            dT[:3, :3] = R
+            dT[:3, 3] = c - R @ c
+            T = dT @ T
+            done += 1
+            history.append(e)
+            state = evaluate(T, PS, NS)
+        iterations += done
+        converged = stage_converged if stage == 0 else (converged and stage_converged)
+    P, N, d, j, w, e = state
+    n_in = len(d)
+    return RegistrationResult(T, e, n_in / len(stages[-1][0]), float(np.sqrt(np.mean(d * d))) if n_in else 0.0,
+                              iterations, converged, "normal_weighted", n_in)
