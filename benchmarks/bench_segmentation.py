@@ -4,7 +4,7 @@ Usage::
 
     python benchmarks/bench_segmentation.py accuracy --data DIR [--motions all] [--bodies procedural]
     python benchmarks/bench_segmentation.py ablation --data DIR [--motions touch,walk,dance] [--frames 20]
-    python benchmarks/bench_segmentation.py speed --data DIR [--motion turn360]
+    python benchmarks/bench_segmentation.py speed --data DIR [--motion turn360] [--reference-code DIR]
 
 ``DIR/<motion>_<body>/`` holds a synthetic sequence (``frames/``, ``gt/``); a
 missing one is generated (40 frames, 100 for ``dance``, 30,000 vertices).
@@ -13,7 +13,8 @@ Tables are printed as markdown (copied into ``docs/benchmarks/segmentation.md``)
 Scores (issue 5): *core accuracy* on vertices farther than 2% of body height
 from a true part boundary, *strict accuracy* on all vertices, both
 area-weighted with phantom volume (ground truth 0) excluded; joint error as a
-fraction of body height; head area-ratio coefficient of variation.
+fraction of body height; head area-ratio coefficient of variation, ours and the ground truth's over the
+same surface (the whole mesh, as the thesis's area ratio; and the non-phantom part only).
 """
 from __future__ import annotations
 
@@ -81,9 +82,14 @@ def track_and_score(frames, *, init: str = "gt", **tracker_options) -> list[dict
         lost = [p for p in r.segmentation.missing_parts if PART_IDS[p] in gt_parts]
         w = topo.vertex_areas
         gt_head = float(w[fr["l"] == PART_IDS["head"]].sum() / w[fr["l"] > 0].sum())
+        # the same ratios over the whole surface, as ours (phantom volume included: its share varies)
+        scored = fr["l"] > 0
+        head = r.segmentation.labels == PART_IDS["head"]
         rows.append(dict(stem=fr["stem"], core=sc.core_accuracy, strict=sc.strict_accuracy, fused=sc.fused,
                          jmean=je.mean, jmax=je.max, head=r.segmentation.area_ratios["head"], lost=lost,
-                         seconds=dt, n=len(fr["v"]), gt_head=gt_head))
+                         seconds=dt, n=len(fr["v"]), gt_head=gt_head,
+                         gt_head_total=float(w[fr["l"] == PART_IDS["head"]].sum() / w.sum()),
+                         head_scored=float(w[head & scored].sum() / w[scored].sum())))
     return rows
 
 
@@ -108,8 +114,9 @@ def _pct(x):
 def cmd_accuracy(args) -> None:
     motions = MOTIONS if args.motions == "all" else tuple(args.motions.split(","))
     print("| body | motion | frames (fused) | core, limbs apart % | core, fused % | strict % | oracle core / strict % "
-          "| joint err mean % | worst frame % | worst joint % | frames with a part lost | head area CV % (ground truth's) | s/frame |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| joint err mean % | worst frame % | worst joint % | frames with a part lost | head area CV % (ground truth's) "
+          "| head CV on the non-phantom surface % (ground truth's) | s/frame |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for body in args.bodies.split(","):
         for motion in motions:
             d = sequence_dir(Path(args.data), motion, body)
@@ -123,6 +130,8 @@ def cmd_accuracy(args) -> None:
                   f"{_pct(_mean(o['strict'] for o in orc))} | {_pct(_mean(r['jmean'] for r in rows))} | "
                   f"{_pct(max(r['jmean'] for r in rows))} | {_pct(max(r['jmax'] for r in rows))} | "
                   f"{sum(bool(r['lost']) for r in rows)} | {100 * area_ratio_variation([r['head'] for r in rows]):.2f} "
+                  f"({100 * area_ratio_variation([r['gt_head_total'] for r in rows]):.2f}) | "
+                  f"{100 * area_ratio_variation([r['head_scored'] for r in rows]):.2f} "
                   f"({100 * area_ratio_variation([r['gt_head'] for r in rows]):.2f}) | "
                   f"{statistics.median(r['seconds'] for r in rows):.2f} |", flush=True)
             if args.verbose:
@@ -185,6 +194,17 @@ def cmd_ablation(args) -> None:
           f"{_pct(_mean(o['core'] for o in orc if o['fused']))} | {_pct(_mean(o['strict'] for o in orc))} | 0 | 0 | – |")
 
 
+def _reference_code(path: str):
+    """Import a copy of the package (a folder, e.g. HEAD's ``meshlab_filters`` exported under another name)."""
+    import importlib
+
+    folder = Path(path).resolve()
+    sys.path.insert(0, str(folder.parent))
+    mods = {m: importlib.import_module(f"{folder.name}.{m}")
+            for m in ("segment_by_skeleton", "realign_skeleton", "track_sequence", "skeleton")}
+    return mods
+
+
 def cmd_speed(args) -> None:
     import pymeshlab
 
@@ -207,46 +227,105 @@ def cmd_speed(args) -> None:
 
     def recursion():
         topo = mesh_topology(f2["v"], f2["f"])
-        track_frame(f2["v"], f2["f"], f1["s"], reference=ref, previous=f1["s"], topology=topo,
-                    max_iterations=3, tolerance=0.0)
+        return track_frame(f2["v"], f2["f"], f1["s"], reference=ref, previous=f1["s"], topology=topo,
+                           max_iterations=3, tolerance=0.0)
 
     def segmentation_only():
         segment_by_skeleton(f2["v"], f2["f"], f1["s"])
 
-    def median_time(fn, n):
-        ts = []
-        for _ in range(n):
+    timed = {"load_save": load_save, "recursion": recursion, "segmentation": segmentation_only}
+    if args.reference_code:
+        # the same two measurements with another copy of the code (e.g. before a speed-up), in the same run
+        m = _reference_code(args.reference_code)
+        S, R, T, K = m["segment_by_skeleton"], m["realign_skeleton"], m["track_sequence"], m["skeleton"]
+        s1 = K.Skeleton(f1["s"].joints.copy(), dict(f1["s"].markers), dict(f1["s"].rotations), dict(f1["s"].extra))
+        rtopo1 = S.mesh_topology(f1["v"], f1["f"])
+        rref = R.realignment_reference(f1["v"], S.segment_by_skeleton(f1["v"], f1["f"], s1, topology=rtopo1).labels, s1,
+                                       vertex_areas=rtopo1.vertex_areas)
+
+        def ref_recursion():
+            topo = S.mesh_topology(f2["v"], f2["f"])
+            return T.track_frame(f2["v"], f2["f"], s1, reference=rref, previous=s1, topology=topo,
+                                 max_iterations=3, tolerance=0.0)
+
+        def ref_segmentation():
+            S.segment_by_skeleton(f2["v"], f2["f"], s1)
+
+        a, b = recursion(), ref_recursion()
+        same = np.array_equal(a.segmentation.labels, b.segmentation.labels)
+        joint_diff = float(np.abs(a.skeleton.joints - b.skeleton.joints).max())
+        timed.update(ref_recursion=ref_recursion, ref_segmentation=ref_segmentation)
+
+    from meshlab_filters._mesh_kernels import clear_caches
+
+    for fn in timed.values():                     # warm-up
+        fn()
+    # interleaved rounds: a burst of load on the shared machine hits every measurement alike; the
+    # kernels' caches (last distance terms, patches, k-d tree) are emptied before every call, as for
+    # a new frame, so that no measurement reuses what the previous one computed on the same frame
+    times = {k: [] for k in timed}
+    for _ in range(args.repeats):
+        for k, fn in timed.items():
+            clear_caches()
             t = time.perf_counter()
             fn()
-            ts.append(time.perf_counter() - t)
-        return statistics.median(ts)
-
-    load_save()
-    recursion()
-    base = median_time(load_save, args.repeats)
-    rec = median_time(recursion, args.repeats)
-    seg = median_time(segmentation_only, args.repeats)
+            times[k].append(time.perf_counter() - t)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    base, rec, seg = med["load_save"], med["recursion"], med["segmentation"]
     nframes = min(args.track_frames, len(paths))
     fdir = tmp / "frames"
     fdir.mkdir()
     for p in paths[:nframes]:
         os.symlink(p, fdir / p.name)
     init = d / "gt" / "skeletons" / f"{paths[0].stem}.json"
-    results = {}
-    for preset in (None, "cleanup_then_segment"):
-        t = time.perf_counter()
-        s = track_folder(fdir, tmp / f"out_{preset}", skeleton=init, preset=preset, progress=False)
-        results[preset] = (time.perf_counter() - t) / nframes
-        assert s.ok, s.failed
-    print(f"\nSpeed ({args.motion}, {args.body}, {len(f2['v'])} vertices, median of {args.repeats}; same run)\n")
+    runs = [(None, track_folder), ("cleanup_then_segment", track_folder)]
+    if args.reference_code:
+        runs.insert(1, ("reference", m["track_sequence"].track_folder))
+    wdir = tmp / "warm"
+    wdir.mkdir()
+    for p in paths[:2]:
+        os.symlink(p, wdir / p.name)
+    for preset, run in runs:                      # warm-up (imports, preset loading) on 2 frames
+        run(wdir, tmp / f"warm_{preset}", skeleton=init, preset=None if preset == "reference" else preset,
+            progress=False)
+    per_frame = {preset: [] for preset, _ in runs}
+    for k in range(args.track_rounds):            # interleaved rounds, median per frame
+        for preset, run in runs:
+            out = tmp / f"out_{preset}" if k == 0 else tmp / f"out_{preset}_{k}"
+            t = time.perf_counter()
+            s = run(fdir, out, skeleton=init, preset=None if preset == "reference" else preset, progress=False)
+            per_frame[preset].append((time.perf_counter() - t) / nframes)
+            assert s.ok, s.failed
+    results = {preset: statistics.median(v) for preset, v in per_frame.items()}
+    if args.reference_code:
+        # the two `track` runs must have written the same labels for every frame
+        same_track = all(np.array_equal(np.load(tmp / "out_None" / "labels" / f"{p.stem}.npy"),
+                                        np.load(tmp / "out_reference" / "labels" / f"{p.stem}.npy"))
+                         for p in paths[:nframes])
+    print(f"\nSpeed ({args.motion}, {args.body}, {len(f2['v'])} vertices, median of {args.repeats} interleaved rounds; "
+          "same run)\n")
     print("| measurement | seconds | ratio to pymeshlab load+save |")
     print("|---|---|---|")
     print(f"| pymeshlab load + save of one frame (baseline) | {base:.4f} | 1.0 |")
     print(f"| segmentation alone (one pass, topology included) | {seg:.4f} | {seg / base:.1f} |")
     print(f"| segmentation with 3 realignment iterations (4 segmentations + 3 realignments) | {rec:.4f} | {rec / base:.1f} |")
-    print(f"| whole `track` run per frame, no preset ({nframes} frames) | {results[None]:.4f} | {results[None] / base:.1f} |")
+    if args.reference_code:
+        rs, rr = med["ref_segmentation"], med["ref_recursion"]
+        print(f"| reference code: segmentation alone | {rs:.4f} | {rs / base:.1f} |")
+        print(f"| reference code: segmentation with 3 realignment iterations | {rr:.4f} | {rr / base:.1f} |")
+    print(f"| whole `track` run per frame, no preset ({nframes} frames, median of {args.track_rounds} runs) | "
+          f"{results[None]:.4f} | {results[None] / base:.1f} |")
+    if args.reference_code:
+        print(f"| reference code: whole `track` run per frame, no preset | {results['reference']:.4f} | "
+              f"{results['reference'] / base:.1f} |")
     print(f"| whole `track` run per frame, `--preset cleanup_then_segment` | {results['cleanup_then_segment']:.4f} | "
           f"{results['cleanup_then_segment'] / base:.1f} |")
+    if args.reference_code:
+        print(f"\nAgainst the reference code ({args.reference_code}): segmentation {rs / seg:.2f}x faster, "
+              f"segmentation with 3 realignments {rr / rec:.2f}x faster, whole `track` "
+              f"{results['reference'] / results[None]:.2f}x faster; labels "
+              f"{'identical' if same else 'DIFFERENT'}, largest joint difference {joint_diff:.3g}; `track` labels of "
+              f"the {nframes} frames {'identical' if same_track else 'DIFFERENT'}.")
 
 
 def main(argv=None) -> int:
@@ -270,6 +349,11 @@ def main(argv=None) -> int:
     c.add_argument("--body", default="procedural")
     c.add_argument("--repeats", type=int, default=7)
     c.add_argument("--track-frames", type=int, default=10)
+    c.add_argument("--track-rounds", type=int, default=1, help="interleaved `track` runs (median per frame)")
+    c.add_argument("--reference-code", default=None, metavar="DIR",
+                   help="also time this copy of the package (a folder importable under its own name, e.g. "
+                        "`git archive HEAD meshlab_filters | tar -x -C /tmp/ref && mv /tmp/ref/meshlab_filters "
+                        "/tmp/ref/meshlab_filters_ref`) in the same run, and compare its labels")
     args = ap.parse_args(argv)
     {"accuracy": cmd_accuracy, "ablation": cmd_ablation, "speed": cmd_speed}[args.cmd](args)
     return 0

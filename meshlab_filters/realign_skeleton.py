@@ -18,6 +18,20 @@ bone sits in its segment, with the bone lengths of the subject fixed:
   near the bone count (a piece of another, fused limb is ignored), and a bone
   turns by a bounded angle per iteration. With the bone lengths fixed, this
   places the tips of the hands, feet and head;
+* with the mesh edges (``edges``), an upper arm or forearm aims instead at the centre
+  of its border ring with the next segment (the elbow's or the wrist's cross-section
+  of the limb, :data:`DISTAL_PART`): the ring lies on the limb's axis wherever the
+  parent joint is, so an elbow off the arm's axis no longer turns the forearm (aiming
+  from an off-axis joint at a centre of mass half a bone away doubles the error at
+  every bone of the chain, and a misaimed bone's near-bone window then holds it there);
+* with ``rigid_head``, the head's reference segment is fitted to the mesh as well
+  (trimmed ICP) and the neck is put at its reference distance from the fitted skull's
+  centre, in the direction the chest's fit gives: the head/chest border, and so the
+  head's area, hangs on the neck's position along the neck, which the chest's fit holds
+  loosely (its shoulders deform as the arms rise);
+* with ``extremity_limits``, a hand or a foot turns at most a given angle away from its
+  reference angle to the forearm or lower leg (:data:`EXTREMITY_LIMITS`, the wrist's and
+  ankle's anatomical ranges);
 * constraints: lengths of every bone fixed to the reference (so
   shoulder-to-chest and hip-to-belly keep their frame-1 proportion), the two
   interior lengths (pelvis -> chest, chest -> neck) flexible because chest and
@@ -49,6 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import _mesh_kernels as _kernels
 from .body_model import JOINT_INDEX, N_PARTS, PART_IDS
 from .skeleton import Skeleton
 from .validation import validate_per_vertex, validate_vertices
@@ -60,6 +75,8 @@ RIGID_PARTS: dict[str, tuple[str, ...]] = {
     "body": ("pelvis", "chest", "l_hip", "r_hip"),
     "chest": ("chest", "neck", "l_shoulder", "r_shoulder"),
 }
+#: Parts that may be fitted rigidly too (their reference segment onto the mesh) instead of aimed: ``part -> (parent, child)``.
+RIGID_EXTREMITIES: dict[str, tuple[str, str]] = {"head": ("neck", "head_top")}
 #: Bones aimed at their segment's centre of mass: ``part -> (parent, child)``.
 CHAIN_BONES: dict[str, tuple[str, str]] = {
     "head": ("neck", "head_top"),
@@ -71,6 +88,17 @@ CHAIN_BONES: dict[str, tuple[str, str]] = {
     "r_upper_leg": ("r_hip", "r_knee"), "r_lower_leg": ("r_knee", "r_ankle"),
 }
 
+
+#: ``part -> child part`` of the limb bones whose child joint is a border ring with the next segment.
+DISTAL_PART: dict[str, str] = {
+    "l_upper_arm": "l_lower_arm", "l_lower_arm": "l_hand", "r_upper_arm": "r_lower_arm", "r_lower_arm": "r_hand",
+    "l_upper_leg": "l_lower_leg", "l_lower_leg": "l_foot", "r_upper_leg": "r_lower_leg", "r_lower_leg": "r_foot",
+}
+
+#: Anatomical range of the hands and feet (radians): the largest turn from their frame-1 angle to the
+#: forearm or lower leg (wrist flexion ≈ 80°, ankle plantar flexion ≈ 50°; AAOS joint-motion ranges).
+EXTREMITY_LIMITS: dict[str, float] = {"l_hand": np.radians(80.0), "r_hand": np.radians(80.0),
+                                      "l_foot": np.radians(50.0), "r_foot": np.radians(50.0)}
 
 #: ``part -> (grandparent joint, parent joint)``: the parent bone of a hand or a foot.
 _PARENT_BONE: dict[str, tuple[str, str]] = {
@@ -228,7 +256,7 @@ def realignment_reference(vertices, labels, skeleton: Skeleton, *, vertex_areas=
     lab = np.asarray(validate_per_vertex(labels, len(v), what="part labels"), np.int64)
     rng = np.random.default_rng(seed)
     templates = {}
-    for part in RIGID_PARTS:
+    for part in (*RIGID_PARTS, *RIGID_EXTREMITIES):
         pts = v[lab == PART_IDS[part]]
         if len(pts) > max_points:
             pts = pts[np.sort(rng.choice(len(pts), max_points, replace=False))]
@@ -291,7 +319,9 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
                      previous: Skeleton | None = None, vertex_areas=None, max_shoulder_step: float = 0.04,
                      min_vertices: int = 10, iterations: int = 12, whole_mesh_trunk: bool = True,
                      max_bone_turn: float = np.radians(25.0), window: Skeleton | None = None,
-                     follow_parent=()) -> RealignmentResult:
+                     follow_parent=(), edges=None, ring_parts=None, rigid_head: bool = False,
+                     max_neck_correction: float = 0.02,
+                     extremity_limits: dict | None = None) -> RealignmentResult:
     """Realign ``skeleton`` to the segmentation ``labels`` of a frame.
 
     Parameters
@@ -334,6 +364,22 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
         trunk they are not joined to, e.g. a hand pressed into a thigh): their
         bone is not aimed at the segment but keeps its reference angle to the
         realigned parent bone (the forearm or the lower leg).
+    edges : (e, 2) array_like of int, optional
+        The mesh's edges (:attr:`MeshTopology.edges`): upper arms, forearms, thighs and
+        lower legs (:data:`DISTAL_PART`) then aim at the centre of their border ring with
+        the next segment when it has at least ``min_vertices`` edges and lies within half a
+        bone length of the current child joint (else at their centre of mass).
+    ring_parts : iterable of str, optional
+        The parts allowed to aim at a ring (default: all of :data:`DISTAL_PART`).
+    rigid_head : bool
+        Fit the head's reference segment (trimmed ICP, from the chest's rotation turned onto
+        the current head bone) and put the neck at its reference distance from the fitted
+        skull's centre, moving it at most ``max_neck_correction`` (fraction of the reference
+        height) from where the chest's fit put it.
+    max_neck_correction : float
+    extremity_limits : dict of str to float, optional
+        Largest turn (radians) of a hand or foot away from its reference angle to the
+        forearm or lower leg (e.g. :data:`EXTREMITY_LIMITS`).
 
     Returns
     -------
@@ -355,7 +401,7 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
     cur = skeleton.joints
     out = cur.copy()
     J = JOINT_INDEX
-    order = np.argsort(lab, kind="stable")
+    order = _kernels.stable_argsort(lab)              # = np.argsort(lab, kind="stable")
     bounds = np.searchsorted(lab[order], np.arange(N_PARTS + 2))
     segment = {p: order[bounds[i]:bounds[i + 1]] for p, i in PART_IDS.items()}
     fits, fallbacks = {}, []
@@ -363,7 +409,7 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
 
     def whole_tree():
         if not _tree:
-            _tree.append(cKDTree(v))
+            _tree.append(_kernels.cached_kdtree(v))     # the frame's tree, shared by its iterations
         return _tree[0]
 
     def part_fit(part):
@@ -385,6 +431,23 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
         return R @ ref.joints[J[joint]] + t
 
     follow = {p for p in follow_parent if p in _PARENT_BONE}
+    ring_parts = set(DISTAL_PART) if ring_parts is None else set(ring_parts)
+    if edges is not None:
+        e = np.asarray(edges, np.int64)
+        ea, eb = lab[e[:, 0]], lab[e[:, 1]]
+        cross = ea != eb
+        e_cross, ea, eb = e[cross], ea[cross], eb[cross]
+
+    def ring_centre(part_a, part_b):
+        """Centre of the border ring between two segments (None when there is no usable ring)."""
+        if edges is None:
+            return None
+        pid, qid = PART_IDS[part_a], PART_IDS[part_b]
+        m = ((ea == pid) & (eb == qid)) | ((ea == qid) & (eb == pid))
+        if m.sum() < min_vertices:
+            return None
+        ends = e_cross[m]
+        return 0.5 * (v[ends[:, 0]] + v[ends[:, 1]]).mean(axis=0)
 
     def aim(part, parent, child, Rp):
         seg = segment[part]
@@ -393,7 +456,8 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
         if part in follow:
             gp = _PARENT_BONE[part][0]
             # the reference angle between the parent bone and this bone, carried by the realigned parent
-            R = _rotation_between(ref[parent] - ref[gp], out[J[parent]] - out[J[gp]])
+            # (the trunk's rotation gives the twist, then the smallest rotation onto the realigned parent bone)
+            R = _rotation_between(Rp @ (ref[parent] - ref[gp]), out[J[parent]] - out[J[gp]]) @ Rp
             d = R @ (ref[child] - ref[parent])
             out[J[child]] = base + length * d / np.linalg.norm(d)
             return
@@ -403,6 +467,15 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
             near = _segment_distance(v[seg], wj[J[parent]], wj[J[child]]) <= reference.radius_factor * r
             if near.sum() >= min_vertices:
                 seg = seg[near]
+        child_part = DISTAL_PART.get(part)
+        ring = ring_centre(part, child_part) if child_part is not None and part in ring_parts else None
+        if ring is not None and np.linalg.norm(ring - cur[J[child]]) <= 0.5 * length:
+            # the border ring with the next segment is a cross-section of the limb at the child joint: aim at it
+            d = ring - base
+            if np.linalg.norm(d) > 1e-12:
+                d = _limit_turn(cur[J[child]] - cur[J[parent]], d, max_bone_turn)
+                out[J[child]] = base + length * d
+                return
         if len(seg) >= min_vertices:
             c = (w[seg, None] * v[seg]).sum(0) / w[seg].sum()
             d = c - base
@@ -414,6 +487,13 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
                 d = d - Rb @ off
             if np.linalg.norm(d) > 1e-12:
                 d = _limit_turn(cur[J[child]] - cur[J[parent]], d, max_bone_turn)
+                limit = (extremity_limits or {}).get(part)
+                if limit is not None and part in _PARENT_BONE:
+                    # anatomical range: a hand or foot turns at most ``limit`` from its reference pose
+                    # relative to the (realigned) forearm or lower leg
+                    gp = _PARENT_BONE[part][0]
+                    R = _rotation_between(Rp @ (ref[parent] - ref[gp]), out[J[parent]] - out[J[gp]]) @ Rp
+                    d = _limit_turn(R @ (ref[child] - ref[parent]), d, limit)
                 out[J[child]] = base + length * d
                 return
         fallbacks.append(part)
@@ -428,6 +508,30 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
     for j in ("neck", "l_shoulder", "r_shoulder"):
         out[J[j]] = apply(Rc, tc, j)
     out[J["chest"]] = 0.5 * (apply(Rb, tb, "chest") + apply(Rc, tc, "chest"))
+    head_tmpl = reference.templates.get("head")
+    if rigid_head and head_tmpl is not None and len(segment["head"]) >= min_vertices:
+        # The head is rigid and the border between head and chest (hence the head's area) hangs on the
+        # neck joint. The chest's fit places the neck along the neck's axis only loosely (its shoulders
+        # deform when the arms rise); the head's own fit places the skull well but not its turn (a round
+        # skull turns about its centre at little cost). So the neck keeps its direction from the skull's
+        # centre but is put at its reference distance from it.
+        ref_dir = ref["head_top"] - ref["neck"]
+        R0 = _rotation_between(Rc @ ref_dir, cur[J["head_top"]] - cur[J["neck"]]) @ Rc
+        t0 = cur[J["neck"]] - R0 @ ref["neck"]
+        Rh, th, rms = rigid_fit(head_tmpl, v, rotation=R0, translation=t0, iterations=iterations, tree=whole_tree())
+        fits["head"] = (Rh, th, rms)
+        c_ref = head_tmpl.mean(axis=0)
+        rho = float(np.linalg.norm(c_ref - ref["neck"]))
+        c = Rh @ c_ref + th
+        neck = out[J["neck"]]
+        u = neck - c
+        if np.linalg.norm(u) > 1e-12:
+            new_neck = c + rho * u / np.linalg.norm(u)
+            step = new_neck - neck
+            reach = max_neck_correction * ref.height()
+            if np.linalg.norm(step) > reach:
+                step *= reach / np.linalg.norm(step)
+            out[J["neck"]] = neck + step
     # shoulders must not jump between frames: their move relative to the neck's is limited
     if previous is not None:
         h = ref.height()
@@ -438,9 +542,9 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
             if n > max_shoulder_step * h:
                 out[J[s]] = previous[s] + carried + step * (max_shoulder_step * h / n)
                 log.debug("shoulder %s limited to a %.3g step", s, max_shoulder_step * h)
-        for s in ("l_shoulder", "r_shoulder"):   # keep the fixed neck->shoulder length
-            d = out[J[s]] - out[J["neck"]]
-            out[J[s]] = out[J["neck"]] + L[("neck", s)] * d / np.linalg.norm(d)
+    for s in ("l_shoulder", "r_shoulder"):   # keep the fixed neck->shoulder length
+        d = out[J[s]] - out[J["neck"]]
+        out[J[s]] = out[J["neck"]] + L[("neck", s)] * d / np.linalg.norm(d)
     # head, limbs: every bone aims at its segment's centre of mass (offset of the reference removed)
     aim("head", "neck", "head_top", Rc)
     for s in "lr":
@@ -455,5 +559,5 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
                              {p: f[2] for p, f in fits.items()}, tuple(dict.fromkeys(fallbacks)))
 
 
-__all__ = ["RIGID_PARTS", "CHAIN_BONES", "rigid_fit", "RealignmentReference", "realignment_reference",
+__all__ = ["RIGID_PARTS", "RIGID_EXTREMITIES", "CHAIN_BONES", "DISTAL_PART", "EXTREMITY_LIMITS", "rigid_fit", "RealignmentReference", "realignment_reference",
            "RealignmentResult", "realign_skeleton"]

@@ -33,8 +33,8 @@ import numpy as np
 from .check_frame import check_frame, check_sequence, check_skeleton_fits
 from .body_model import PART_NAMES
 from .predict_motion import PREDICTORS, predict_skeleton
-from .realign_skeleton import RealignmentReference, realign_skeleton, realignment_reference
-from .segment_by_skeleton import (PART_ADJACENCY, ColorModel, MeshTopology, SegmentationResult, mesh_topology,
+from .realign_skeleton import DISTAL_PART, EXTREMITY_LIMITS, RealignmentReference, realign_skeleton, realignment_reference
+from .segment_by_skeleton import (PART_ADJACENCY, SUBPART_IDS, SUBPART_OF_PART_ID, ColorModel, MeshTopology, SegmentationResult, mesh_topology,
                                   part_colors, segment_by_skeleton)
 from .skeleton import Skeleton
 from .validation import validate_mesh
@@ -84,7 +84,9 @@ def track_frame(vertices, faces, skeleton: Skeleton, *, reference: RealignmentRe
                 tolerance: float = 0.002, vertex_colors=None, color_model: ColorModel | None = None,
                 realign: bool = True, fused_iterations: int = 2, fused_max_correction: float = 0.04,
                 realignment_inward_cosine: float = REALIGNMENT_INWARD_COSINE,
-                follow_fused_extremities: bool = False, **segmentation_options) -> FrameTrackingResult:
+                follow_fused_extremities: bool = False, aim_at_rings: bool = True, rigid_head: bool = True,
+                anatomical_limits: bool = True,
+                **segmentation_options) -> FrameTrackingResult:
     """Segment one frame and realign its skeleton, recursively (thesis Fig. 4.9).
 
     Parameters
@@ -125,6 +127,17 @@ def track_frame(vertices, faces, skeleton: Skeleton, *, reference: RealignmentRe
         Off by default: on MakeHuman ``touch`` it lowers the worst joint error
         from 11.5% to 6.8% of height but costs 0.1-0.2 point of accuracy
         (docs/benchmarks/segmentation.md).
+    aim_at_rings : bool
+        Upper arms and forearms aim at their border ring with the next segment
+        (``edges`` of :func:`~meshlab_filters.realign_skeleton.realign_skeleton`) when
+        the ring can be trusted (:func:`_ring_parts`: the arm fused with nothing and
+        not lying against the trunk or a leg).
+    rigid_head : bool
+        The neck is put at its frame-1 distance from the skull fitted by ICP (see
+        ``rigid_head`` of :func:`~meshlab_filters.realign_skeleton.realign_skeleton`).
+    anatomical_limits : bool
+        Hands and feet stay within the wrist's and ankle's ranges
+        (:data:`~meshlab_filters.realign_skeleton.EXTREMITY_LIMITS`).
     **segmentation_options
         Passed to :func:`~meshlab_filters.segment_by_skeleton.segment_by_skeleton`
         (``inward_rays``, ``hierarchy``, ``filtering``, ``intersections``, ``inward_cosine``).
@@ -157,7 +170,10 @@ def track_frame(vertices, faces, skeleton: Skeleton, *, reference: RealignmentRe
             res = realign_skeleton(v, seg.labels, current, reference=reference, previous=previous,
                                    vertex_areas=topology.vertex_areas,
                                    follow_parent=fused_extremities(seg.labels, topology)
-                                   if follow_fused_extremities else ())
+                                   if follow_fused_extremities else (),
+                                   edges=topology.edges if aim_at_rings else None,
+                                   ring_parts=_ring_parts(seg, topology) if aim_at_rings else (), rigid_head=rigid_head,
+                                   extremity_limits=EXTREMITY_LIMITS if anatomical_limits else None)
             new = res.skeleton
             if _limbs_fused(seg):
                 # fused limbs: the segmentation is unreliable, trust the start more
@@ -200,6 +216,42 @@ def fused_extremities(labels, topology: MeshTopology, *, min_contact_edges: int 
     counts = np.bincount(np.r_[la[bad], lb[bad]], minlength=len(PART_NAMES) + 1)
     return tuple(p for p in ("l_hand", "r_hand", "l_foot", "r_foot")
                  if counts[PART_NAMES.index(p) + 1] >= min_contact_edges)
+
+
+#: Limb bones aimed at the border ring with the next segment (see ``aim_at_rings`` of :func:`track_frame`).
+RING_AIMED_PARTS = ("l_upper_arm", "l_lower_arm", "r_upper_arm", "r_lower_arm")
+
+
+def _ring_parts(seg: SegmentationResult, topology: MeshTopology, *, min_contact_edges: int = 3) -> tuple[str, ...]:
+    """The parts of :data:`RING_AIMED_PARTS` whose border ring with the next segment can be trusted.
+
+    A ring is used when the arm is in no fused region of the segmentation and the ring's two segments
+    together touch the trunk (apart from the upper arm's own shoulder) or a leg along fewer mesh edges
+    than the ring itself has (or than ``min_contact_edges``, whichever is more): a forearm lying
+    along the belly or a hand on a thigh leaves only part of the ring. Contacts inside the arm (a hand
+    segment reaching the upper arm) and with the other arm or the head (left to the fused regions) do
+    not count: the former are labelling errors the ring corrects.
+    """
+    lab = seg.labels
+    e = topology.edges
+    la, lb = lab[e[:, 0]], lab[e[:, 1]]
+    sub = SUBPART_OF_PART_ID
+    body = np.isin(sub, [SUBPART_IDS[s] for s in ("torso", "l_leg", "r_leg")])
+    bad = (la > 0) & (lb > 0) & ~PART_ADJACENCY[la, lb]
+    # an arm segment against the trunk or a leg (contacts with the head or the other arm are the
+    # fused regions of the segmentation)
+    counts = np.bincount(np.r_[la[bad & body[lb]], lb[bad & body[la]]], minlength=len(PART_NAMES) + 1)
+    fused = {s for g in seg.fused_regions if set(g) != {"l_leg", "r_leg"} for s in g}
+    out = []
+    for part in RING_AIMED_PARTS:
+        nxt = DISTAL_PART[part]
+        if SUBPART_OF_PART_ID[PART_NAMES.index(part) + 1] in {SUBPART_IDS[s] for s in fused}:
+            continue
+        pid, qid = PART_NAMES.index(part) + 1, PART_NAMES.index(nxt) + 1
+        ring = int((((la == pid) & (lb == qid)) | ((la == qid) & (lb == pid))).sum())
+        if counts[pid] + counts[qid] < max(min_contact_edges, ring):
+            out.append(part)
+    return tuple(out)
 
 
 def _limbs_fused(seg: SegmentationResult) -> bool:
@@ -605,5 +657,5 @@ _SEGMENTATION_DISPLAY_NAMES = frozenset({
     "Tracking: Segmentation and Skeleton Realignment (thesis 4.2-4.3)",
 })
 
-__all__ = ["FrameTrackingResult", "track_frame", "fused_extremities", "SequenceTracker", "labels_on_input_vertices",
+__all__ = ["FrameTrackingResult", "track_frame", "fused_extremities", "RING_AIMED_PARTS", "SequenceTracker", "labels_on_input_vertices",
            "areas_csv_text", "track_folder", "REALIGNMENT_INWARD_COSINE"]
