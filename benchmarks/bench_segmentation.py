@@ -179,6 +179,11 @@ def cmd_ablation(args) -> None:
     rows_cfg = [("plain nearest bone, no realignment", dict(realign=False, **SEGMENTATION_STEPS[0][1]))]
     rows_cfg += [(f"{n}, + realignment" if i == 0 else f"{n}", dict(realign=True, **kw))
                  for i, (n, kw) in enumerate(SEGMENTATION_STEPS)]
+    full = dict(realign=True, **SEGMENTATION_STEPS[-1][1])
+    rows_cfg.append(("full, realignment by centres of mass only (no ring aims, rigid head, wrist/ankle ranges)",
+                     dict(full, frame_options=dict(aim_at_rings=False, rigid_head=False, anatomical_limits=False))))
+    rows_cfg.append(("full + fused-limb skeletons from geodesic bands (4.3.1)",
+                     dict(full, frame_options=dict(fused_limb_skeletons=True))))
     rows_cfg.insert(len(rows_cfg), ("full segmentation, NO realignment", dict(realign=False, **SEGMENTATION_STEPS[-1][1])))
     rows_cfg.append(("+ colour refinement (full pipeline + colour)", dict(realign=True, color=True, **SEGMENTATION_STEPS[-1][1])))
     for name, kw in rows_cfg:

@@ -85,7 +85,7 @@ def track_frame(vertices, faces, skeleton: Skeleton, *, reference: RealignmentRe
                 realign: bool = True, fused_iterations: int = 2, fused_max_correction: float = 0.04,
                 realignment_inward_cosine: float = REALIGNMENT_INWARD_COSINE,
                 follow_fused_extremities: bool = False, aim_at_rings: bool = True, rigid_head: bool = True,
-                anatomical_limits: bool = True,
+                anatomical_limits: bool = True, fused_limb_skeletons: bool = False,
                 **segmentation_options) -> FrameTrackingResult:
     """Segment one frame and realign its skeleton, recursively (thesis Fig. 4.9).
 
@@ -127,6 +127,12 @@ def track_frame(vertices, faces, skeleton: Skeleton, *, reference: RealignmentRe
         Off by default: on MakeHuman ``touch`` it lowers the worst joint error
         from 11.5% to 6.8% of height but costs 0.1-0.2 point of accuracy
         (docs/benchmarks/segmentation.md).
+    fused_limb_skeletons : bool
+        When limbs are fused, re-extract the skeletons of the touching limbs
+        from geodesic bands (thesis 4.3.1,
+        :func:`~meshlab_filters.extract_fused_limb_skeletons.fused_limb_skeletons`,
+        with frame 1's trunk surface) after each realignment. Off by default:
+        on ``touch`` it does not beat the realignment (docs/benchmarks/fused_limb_skeletons.md).
     aim_at_rings : bool
         Upper arms and forearms aim at their border ring with the next segment
         (``edges`` of :func:`~meshlab_filters.realign_skeleton.realign_skeleton`) when
@@ -175,6 +181,13 @@ def track_frame(vertices, faces, skeleton: Skeleton, *, reference: RealignmentRe
                                    ring_parts=_ring_parts(seg, topology) if aim_at_rings else (), rigid_head=rigid_head,
                                    extremity_limits=EXTREMITY_LIMITS if anatomical_limits else None)
             new = res.skeleton
+            if fused_limb_skeletons and _limbs_fused(seg):
+                from .extract_fused_limb_skeletons import fused_limb_skeletons as extract, trunk_surface_points
+
+                trunk = trunk_surface_points(reference, new) if reference is not None else None
+                new = extract(v, f, seg.labels, new, topology=topology, fused_regions=seg.fused_regions,
+                              lengths=reference.lengths if reference is not None else None,
+                              trunk_surface=trunk).skeleton
             if _limbs_fused(seg):
                 # fused limbs: the segmentation is unreliable, trust the start more
                 budget = min(budget, fused_iterations)

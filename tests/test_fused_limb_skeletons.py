@@ -221,3 +221,36 @@ def test_with_the_trunk_surface_a_limb_hidden_by_wrong_labels_is_found(touch_fra
         from meshlab_filters.realign_skeleton import RealignmentReference
 
         trunk_surface_points(RealignmentReference(truth, truth.bone_lengths()), truth)
+
+
+def test_the_tracker_can_re_extract_fused_limbs(touch_frame, monkeypatch):
+    import meshlab_filters.extract_fused_limb_skeletons as extract_module
+    from meshlab_filters.synthetic import generate_frame
+    from meshlab_filters.track_sequence import SequenceTracker, track_frame
+
+    first = generate_frame(1, motion="touch", frames=40, vertices=8000)
+    tracker = SequenceTracker()
+    tracker.track(first.vertices, first.faces, initial_skeleton=first.skeleton)
+    fr = touch_frame
+    truth = fr.skeleton
+    h = truth.height()
+    wrong = truth
+    for g in ("l_arm", "r_arm"):
+        root, chain = LIMB_CHAINS[g]
+        wrong = _rotate_chain(wrong, root, chain, np.radians(12))
+    calls = []
+    original = extract_module.fused_limb_skeletons
+
+    def counting(*args, **kwargs):
+        calls.append(kwargs.get("trunk_surface") is not None)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(extract_module, "fused_limb_skeletons", counting)
+    res = track_frame(fr.vertices, fr.faces, wrong, reference=tracker.reference, fused_limb_skeletons=True)
+    assert calls and all(calls), "the extraction runs on fused frames, with frame 1's trunk surface"
+    for g in ("l_arm", "r_arm"):
+        for j in LIMB_CHAINS[g][1]:
+            assert np.linalg.norm(res.skeleton[j] - truth[j]) < np.linalg.norm(wrong[j] - truth[j]) + 0.005 * h, j
+    calls.clear()
+    track_frame(fr.vertices, fr.faces, wrong, reference=tracker.reference)
+    assert not calls, "off by default"
