@@ -157,7 +157,9 @@ def cmd_ablation(args) -> None:
           "each; mean over frames; core apart / core fused / strict, %)\n")
     print("| step | core, limbs apart | core, fused | strict |")
     print("|---|---|---|---|")
-    for name, kw in list(SEGMENTATION_STEPS) + [("+ colour refinement", dict(colour=True))]:
+    no_hierarchy = ("full, without hierarchy (filtering and fused regions on the 15 parts directly)",
+                    dict(SEGMENTATION_STEPS[-1][1], hierarchy=False))
+    for name, kw in list(SEGMENTATION_STEPS) + [("+ colour refinement", dict(colour=True)), no_hierarchy]:
         res = []
         for m, frames in seqs.items():
             model = ColorModel()
@@ -182,6 +184,7 @@ def cmd_ablation(args) -> None:
     full = dict(realign=True, **SEGMENTATION_STEPS[-1][1])
     rows_cfg.append(("full, realignment by centres of mass only (no ring aims, rigid head, wrist/ankle ranges)",
                      dict(full, frame_options=dict(aim_at_rings=False, rigid_head=False, anatomical_limits=False))))
+    rows_cfg.append((no_hierarchy[0], dict(realign=True, **no_hierarchy[1])))
     rows_cfg.append(("full + fused-limb skeletons from geodesic bands (4.3.1)",
                      dict(full, frame_options=dict(fused_limb_skeletons=True))))
     rows_cfg.insert(len(rows_cfg), ("full segmentation, NO realignment", dict(realign=False, **SEGMENTATION_STEPS[-1][1])))
