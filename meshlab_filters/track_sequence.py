@@ -113,7 +113,10 @@ def track_frame(vertices, faces, skeleton: Skeleton, *, reference: RealignmentRe
         crotch), at most ``fused_iterations`` realignments run and no joint
         moves farther than ``fused_max_correction`` (fraction of body height)
         from the starting skeleton: the segments of fused limbs are
-        unreliable, the motion prediction less so.
+        unreliable, the motion prediction less so. :class:`SequenceTracker`
+        does not apply them on the second frame, whose start is only the first
+        frame's pose (no motion to predict from yet): a fast limb is then far
+        from its start, and a false "fused" call from that start would hold it there.
     realignment_inward_cosine : float
         Inward cone of the segmentations made during the recursion (0: the
         thesis's half-space; default :data:`REALIGNMENT_INWARD_COSINE` = 0.35,
@@ -358,6 +361,9 @@ class SequenceTracker:
                   **self.frame_options, **self.segmentation_options)
         if self.reference is None:
             self.set_reference(v, f, start, topology=topo)
+        if len(self.history) == 1 and "fused_max_correction" not in self.frame_options:
+            # frame 2 starts from frame 1's pose: no motion prediction to trust yet
+            kw.update(fused_iterations=self.max_iterations, fused_max_correction=np.inf)
         result = track_frame(v, f, start, reference=self.reference,
                              previous=self.history[-1] if self.history else None, **kw)
         if not self.history:

@@ -150,3 +150,23 @@ def test_rings_are_not_trusted_on_an_arm_against_the_body(arm_frame):
     ttopo = mesh_topology(touch.vertices, touch.faces)
     tseg = segment_by_skeleton(touch.vertices, touch.faces, touch.skeleton, topology=ttopo)
     assert not {"l_lower_arm", "r_lower_arm"} & set(_ring_parts(tseg, ttopo))
+
+
+def test_the_second_frame_is_not_held_to_its_start():
+    """Frame 2 starts from frame 1's pose (no motion to predict from yet): on `run` a leg is a quarter
+    of the height away from it, and a false fused-limb call held it there with the 4 % trust region."""
+    from meshlab_filters.skeleton_from_geodesic_bands import initialise_skeleton
+    from meshlab_filters.synthetic import generate_frame
+    from meshlab_filters.track_sequence import SequenceTracker
+
+    frames = [generate_frame(i, motion="run", frames=40, vertices=8000) for i in (1, 2, 3)]
+    init = initialise_skeleton(frames[0].vertices, frames[0].faces).skeleton
+    worst = {}
+    for name, options in (("default", {}), ("held", {"fused_max_correction": 0.04})):
+        tracker = SequenceTracker(frame_options=options)
+        worst[name] = []
+        for k, fr in enumerate(frames):
+            r = tracker.track(fr.vertices, fr.faces, initial_skeleton=init if k == 0 else None)
+            worst[name].append(np.linalg.norm(r.skeleton.joints - fr.skeleton.joints, axis=1).max() / fr.skeleton.height())
+    assert max(worst["default"]) < 0.08, worst
+    assert worst["held"][1] > 2 * worst["default"][1], "the trust region on frame 2 is what held the leg back"
