@@ -328,6 +328,20 @@ def _symmetric_normals(N, NQ) -> np.ndarray:
     return out
 
 
+def _check_criteria_and_distance(criteria, max_correspondence_distance) -> tuple["ICPCriteria", float]:
+    """The stopping criteria (default :class:`ICPCriteria`) and the largest pair distance (> 0, may be inf)."""
+    criteria = ICPCriteria() if criteria is None else criteria
+    if not isinstance(criteria, ICPCriteria):
+        raise FilterParameterError(f"criteria: expected an ICPCriteria, got {type(criteria).__name__}")
+    try:
+        dmax = float(max_correspondence_distance)
+    except (TypeError, ValueError):
+        dmax = float("nan")
+    if not dmax > 0:
+        raise FilterParameterError(f"max_correspondence_distance: expected a positive distance, got {max_correspondence_distance!r}")
+    return criteria, dmax
+
+
 def _check_normals(normals, n, what):
     a = np.asarray(validate_per_vertex(normals, n, what=what, columns=3), np.float64)
     length = np.linalg.norm(a, axis=1, keepdims=True)
@@ -464,15 +478,7 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
         raise FilterParameterError(f"update: expected one of {', '.join(UPDATES)}, got {update!r}")
     if error == "point_to_plane" and update == "svd":
         raise FilterParameterError("error='point_to_plane' needs update='point_to_plane' or 'symmetric'")
-    criteria = ICPCriteria() if criteria is None else criteria
-    if not isinstance(criteria, ICPCriteria):
-        raise FilterParameterError(f"criteria: expected an ICPCriteria, got {type(criteria).__name__}")
-    try:
-        dmax = float(max_correspondence_distance)
-    except (TypeError, ValueError):
-        dmax = float("nan")
-    if not dmax > 0:
-        raise FilterParameterError(f"max_correspondence_distance: expected a positive distance, got {max_correspondence_distance!r}")
+    criteria, dmax = _check_criteria_and_distance(criteria, max_correspondence_distance)
     if normal_scale is None:
         normal_scale = 0.3 if (error == "normal_weighted" and update == "svd") else 0.0
     if isinstance(normal_scale, bool) or not isinstance(normal_scale, (int, float, np.floating)) or not (0 <= normal_scale < math.inf):
@@ -613,15 +619,7 @@ def register_twist(source_points, source_normals, target_points, target_normals,
     .. [2] N. S. Lee, 2008, thesis sections 6.2-6.3 (the rotation about the bone
        is what the registration has to recover).
     """
-    criteria = ICPCriteria() if criteria is None else criteria
-    if not isinstance(criteria, ICPCriteria):
-        raise FilterParameterError(f"criteria: expected an ICPCriteria, got {type(criteria).__name__}")
-    try:
-        dmax = float(max_correspondence_distance)
-    except (TypeError, ValueError):
-        dmax = float("nan")
-    if not dmax > 0:
-        raise FilterParameterError(f"max_correspondence_distance: expected a positive distance, got {max_correspondence_distance!r}")
+    criteria, dmax = _check_criteria_and_distance(criteria, max_correspondence_distance)
     c = np.asarray(axis_point, np.float64).reshape(-1)
     a = np.asarray(axis_direction, np.float64).reshape(-1)
     if c.shape != (3,) or a.shape != (3,) or not (np.isfinite(c).all() and np.isfinite(a).all()) or not np.linalg.norm(a) > 0:
