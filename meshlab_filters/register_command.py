@@ -44,6 +44,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--normal-smoothing", type=int, default=20,
                         help="smooth normals over the 1-ring this many times before eq. 6.1 "
                              "(default: %(default)s; 0 = eq. 6.1 as published)")
+    parser.add_argument("--icp-normal-smoothing", type=int_at_least(0), default=10,
+                        help="smooth the normals the ICP error uses this many times (default: %(default)s; 0 = raw)")
+    parser.add_argument("--refinement-iterations", type=int_at_least(0), default=1,
+                        help="after converging on the features, this many updates on a larger share of the part "
+                             "(default: %(default)s; 0 = features only, as the thesis)")
+    parser.add_argument("--refinement-features", type=number_in(0, 100, include_low=False, include_high=True),
+                        default=50.0, help="lowest percentage of eq. 6.1 per part used by the refinement updates "
+                                           "(default: %(default)s)")
     parser.add_argument("--force", action="store_true", help="recompute and rewrite frames already registered")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
@@ -57,7 +65,10 @@ def run(args) -> int:
     summary = register_tracked_folder(args.out, window=args.window, percentile=args.features, force=args.force,
                                       error=args.error, criteria=ICPCriteria(max_iterations=args.max_iterations),
                                       update=args.update, parts=parts, keep_skeleton_joints=args.keep_skeleton_joints,
-                                      normal_smoothing=args.normal_smoothing)
+                                      normal_smoothing=args.normal_smoothing,
+                                      objective_normal_smoothing=args.icp_normal_smoothing,
+                                      refinement_iterations=args.refinement_iterations,
+                                      refinement_percentile=args.refinement_features)
     log.info("register: %d frames, %d written, %d skipped (%.2f s)", summary["frames"], summary["written"],
              summary["skipped"], summary["seconds"])
     sys.stdout.write(json.dumps(summary) + "\n")

@@ -265,3 +265,31 @@ def test_tracked_folder_passes_every_option_on(tmp_path, sequence):
         written = read_skeleton(tmp_path / "skeletons" / f"f{k}.json").rotations["head"]
         assert np.allclose(written, direct.rotations[k]["head"], atol=1e-9)
     assert any(not np.allclose(direct.rotations[k]["head"], default.rotations[k]["head"], atol=1e-6) for k in range(1, n))
+
+
+def test_register_command_passes_the_method_options(monkeypatch, tmp_path):
+    from meshlab_filters import register_command
+    from meshlab_filters import register_parts_over_time as rpot
+
+    parser = argparse.ArgumentParser()
+    register_command.add_arguments(parser)
+    seen = {}
+
+    def fake(out, **kwargs):
+        seen.update(kwargs)
+        return {"frames": 0, "written": 0, "skipped": 0, "seconds": 0.0}
+
+    monkeypatch.setattr(rpot, "register_tracked_folder", fake)
+    assert register_command.run(parser.parse_args([str(tmp_path)])) == 0
+    # the command's defaults are the library's
+    assert seen["objective_normal_smoothing"] == rpot.DEFAULT_OBJECTIVE_NORMAL_SMOOTHING
+    assert seen["refinement_iterations"] == rpot.DEFAULT_REFINEMENT_ITERATIONS
+    assert seen["refinement_percentile"] == rpot.DEFAULT_REFINEMENT_PERCENTILE
+    assert seen["normal_smoothing"] == rpot.DEFAULT_NORMAL_SMOOTHING
+    # the thesis as published
+    register_command.run(parser.parse_args([str(tmp_path), "--normal-smoothing", "0", "--icp-normal-smoothing", "0",
+                                            "--refinement-iterations", "0"]))
+    assert (seen["normal_smoothing"], seen["objective_normal_smoothing"], seen["refinement_iterations"]) == (0, 0, 0)
+    for bad in (["--refinement-iterations", "-1"], ["--refinement-features", "0"], ["--icp-normal-smoothing", "x"]):
+        with pytest.raises(SystemExit):
+            parser.parse_args([str(tmp_path), *bad])
