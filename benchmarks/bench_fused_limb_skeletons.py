@@ -34,7 +34,7 @@ def main(argv=None) -> int:
     from meshlab_filters.mesh_data import MeshData
     from meshlab_filters.segment_by_skeleton import mesh_topology
     from meshlab_filters.synthetic import generate_frame
-    from test_fused_limb_skeletons import _rotate_chain
+    from test_fused_limb_skeletons import _limbs_turned
 
     print("| body | frame | vertices | limbs re-extracted | limb joints before, mean / worst % | after, mean / worst % "
           "| one call ms | pymeshlab load+save ms | ratio |")
@@ -44,9 +44,7 @@ def main(argv=None) -> int:
             fr = generate_frame(k, motion="touch", frames=40, vertices=30000, body=body)
             truth = fr.skeleton
             h = truth.height()
-            wrong = truth
-            for g, (root, chain) in LIMB_CHAINS.items():
-                wrong = _rotate_chain(wrong, root, chain, np.radians(25))
+            wrong = _limbs_turned(truth, 25)
             topo = mesh_topology(fr.vertices, fr.faces)
 
             def call():

@@ -31,13 +31,11 @@ def main(argv=None) -> int:
     from meshlab_filters.extract_fused_limb_skeletons import LIMB_CHAINS, fused_limb_skeletons
     from meshlab_filters.skeleton import Skeleton
     from meshlab_filters.synthetic import generate_frame
-    from test_fused_limb_skeletons import _rotate_chain
+    from test_fused_limb_skeletons import _limbs_turned
 
     fr = generate_frame(args.frame, motion="touch", frames=40, vertices=30000, body=args.body)
     truth: Skeleton = fr.skeleton
-    wrong = truth
-    for g, (root, chain) in LIMB_CHAINS.items():
-        wrong = _rotate_chain(wrong, root, chain, np.radians(25))
+    wrong = _limbs_turned(truth, 25)
     res = fused_limb_skeletons(fr.vertices, fr.faces, fr.labels, wrong, lengths=truth.bone_lengths())
     h = truth.height()
     fig, axes = plt.subplots(1, 2, figsize=(11, 8))

@@ -21,6 +21,7 @@ import contextlib
 import numpy as np
 
 from .errors import InvalidMeshError
+from .geometry import vertex_normals  # noqa: F401  (also importable from here)
 from .validation import validate_mesh, validate_per_vertex
 
 
@@ -220,34 +221,6 @@ class ArrayMesh:
                             if np.asarray(a).ndim == 1}
         self.changed |= {"geometry", "normals", "colors", "quality", "selection", "attributes"}
         self.changed_attributes |= set(self._attributes)
-
-
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals.
-
-    Parameters
-    ----------
-    vertices : (n, 3) ndarray of float64
-    faces : (m, 3) ndarray of int64
-
-    Returns
-    -------
-    (n, 3) ndarray of float64
-        Zero for vertices in no face.
-
-    References
-    ----------
-    .. [1] G. Taubin, Estimating the tensor of curvature of a surface from a polyhedral approximation,
-       ICCV 1995 (area-weighted face normals), as MeshLab's *Re-Compute Vertex Normals* "By Area".
-    """
-    n = np.zeros((len(vertices), 3))
-    if len(faces):
-        tri = vertices[faces]
-        fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        for k in range(3):
-            np.add.at(n, faces[:, k], fn)
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
 
 
 class ArrayDocument:

@@ -17,6 +17,7 @@ import numpy as np
 
 from . import _mesh_kernels as _kernels
 from .errors import InvalidMeshError
+from .geometry import face_areas
 from .mesh_data import MeshData
 
 log = logging.getLogger(__name__)
@@ -50,10 +51,6 @@ class FrameCheck:
 
     def __repr__(self) -> str:
         return f"<FrameCheck {self.data.n_vertices} vertices, {len(self.repairs)} repairs, {len(self.warnings)} warnings>"
-
-
-def _face_areas(v, f):
-    return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
 
 
 def check_frame(vertices, faces, *, vertex_colors=None, name: str | None = None,
@@ -104,7 +101,7 @@ def check_frame(vertices, faces, *, vertex_colors=None, name: str | None = None,
         repairs.append(f"removed {int((good_f & degenerate).sum())} degenerate faces (repeated vertex)")
     vv = np.where(keep_v[:, None], v, 0.0)
     if len(ff):
-        area = _face_areas(vv, ff)
+        area = face_areas(vv, ff)
         zero = area <= 1e-14 * max(float(np.ptp(vv[keep_v], axis=0).max()) ** 2, 1e-300)
         if zero.any():
             repairs.append(f"removed {int(zero.sum())} zero-area faces")

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InvalidMeshError
+from .geometry import vertex_normals
 from .validation import validate_mesh, validate_per_vertex
 
 log = logging.getLogger(__name__)
@@ -52,13 +53,7 @@ def compute_vertex_normals(vertices, faces) -> np.ndarray:
         ``(0, 0, 0)``.
     """
     v, f = validate_mesh(vertices, faces)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # length = 2 * area
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, f[:, k], fn)
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    np.divide(n, length, out=n, where=length > 0)
-    return n
+    return vertex_normals(v, f)
 
 
 def _unit_normals(normals, n: int) -> np.ndarray:

@@ -32,6 +32,7 @@ import numpy as np
 from ._atomic import atomic_write_text
 from .body_model import BONES, JOINT_NAMES
 from .errors import InvalidSkeletonError
+from .geometry import rotation_between
 from .skeleton import Skeleton
 
 log = logging.getLogger(__name__)
@@ -67,26 +68,6 @@ DFS_ORDER = _order()
 CHANNEL_JOINTS = [j for j in DFS_ORDER if CHILDREN[j]]
 
 
-def _swing(a, b) -> np.ndarray:
-    """Smallest rotation taking direction ``a`` to direction ``b``."""
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    v = np.cross(a, b)
-    c = float(np.dot(a, b))
-    s = np.linalg.norm(v)
-    if s < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        # opposite: rotate by pi about any axis orthogonal to a
-        axis = np.cross(a, [1.0, 0, 0])
-        if np.linalg.norm(axis) < 1e-6:
-            axis = np.cross(a, [0, 1.0, 0])
-        axis /= np.linalg.norm(axis)
-        return 2 * np.outer(axis, axis) - np.eye(3)
-    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + K + K @ K * ((1 - c) / s**2)
-
-
 def _kabsch(P, Q) -> np.ndarray:
     """Rotation R minimising ``sum |R p - q|^2`` over rows of P, Q (vectors, no centring)."""
     H = P.T @ Q
@@ -107,9 +88,9 @@ def global_rotations(rest: Skeleton, pose: Skeleton) -> dict:
             R_part = pose.rotations.get(part) if part else None
             if R_part is not None:
                 R_part = np.asarray(R_part, float)
-                G[j] = _swing(R_part @ P[0], Q[0]) @ R_part
+                G[j] = rotation_between(R_part @ P[0], Q[0]) @ R_part
             else:
-                G[j] = _swing(P[0], Q[0])
+                G[j] = rotation_between(P[0], Q[0])
         else:
             G[j] = _kabsch(P, Q)
     return G

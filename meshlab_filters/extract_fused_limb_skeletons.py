@@ -39,6 +39,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from .body_model import JOINT_INDEX, PART_IDS, SUBPARTS
 from .errors import FilterParameterError
+from .geometry import best_rigid_transform, point_segment_distance, rotation_between
 from .skeleton import Skeleton
 from .skeleton_from_geodesic_bands import geodesic_band_graph
 from .validation import validate_mesh, validate_per_vertex, validate_points
@@ -171,19 +172,6 @@ def follow_band_path(band_graph, start_node, direction, *, min_area_fraction: fl
     return path
 
 
-def _rotation_between(a, b) -> np.ndarray:
-    """Smallest rotation taking the direction of ``a`` to that of ``b``, ``(3, 3)``."""
-    a = np.asarray(a, float) / max(np.linalg.norm(a), 1e-300)
-    b = np.asarray(b, float) / max(np.linalg.norm(b), 1e-300)
-    v, c = np.cross(a, b), float(a @ b)
-    if c < -1 + 1e-12:
-        axis = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-        axis /= np.linalg.norm(axis)
-        return 2 * np.outer(axis, axis) - np.eye(3)
-    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + K + K @ K / (1 + c)
-
-
 def fit_chain_to_path(root, lengths, path_points, fallback_directions) -> tuple[np.ndarray, bool]:
     """Place a chain of fixed bone lengths along a polyline (step 5 of section 4.3.1).
 
@@ -241,7 +229,7 @@ def fit_chain_to_path(root, lengths, path_points, fallback_directions) -> tuple[
                     fd = (P[-1] - prev) / np.linalg.norm(P[-1] - prev)
             else:
                 # keep the bone's angle to its parent bone as in the fallback directions
-                fd = _rotation_between(F[k - 1], out[k - 1] - (out[k - 2] if k > 1 else np.asarray(root, float))) @ fd
+                fd = rotation_between(F[k - 1], out[k - 1] - (out[k - 2] if k > 1 else np.asarray(root, float))) @ fd
             found = prev + length * fd
             seg = len(P)
         out[k] = found
@@ -257,14 +245,8 @@ def _chain_bones(subpart: str) -> list[tuple[str, str]]:
 
 def _surface_fit(points, weights, skeleton: Skeleton, bones) -> float:
     """Weighted mean distance of ``points`` to the nearest of ``bones`` of ``skeleton``."""
-    d = np.min([_segment_distance(points, skeleton[a], skeleton[b]) for a, b in bones], axis=0)
+    d = np.min([point_segment_distance(points, skeleton[a], skeleton[b]) for a, b in bones], axis=0)
     return float(np.average(d, weights=weights))
-
-
-def _segment_distance(points, a, b) -> np.ndarray:
-    d = b - a
-    t = np.clip((points - a) @ d / max(d @ d, 1e-300), 0.0, 1.0)
-    return np.linalg.norm(points - (a + t[:, None] * d), axis=1)
 
 
 def _limb_region_path(v, topo, lab, region, ring, root, first_direction, width, needed_length,
@@ -313,7 +295,7 @@ def trunk_surface_points(reference, skeleton: Skeleton) -> np.ndarray:
     (k, 3) ndarray of float64
         Points of the chest and body templates in this frame.
     """
-    from .realign_skeleton import RIGID_PARTS, _kabsch
+    from .realign_skeleton import RIGID_PARTS
 
     pts = []
     for part, joints in RIGID_PARTS.items():
@@ -322,7 +304,7 @@ def trunk_surface_points(reference, skeleton: Skeleton) -> np.ndarray:
             continue
         src = np.array([reference.skeleton[j] for j in joints])
         dst = np.array([skeleton[j] for j in joints])
-        R, t = _kabsch(src, dst)
+        R, t = best_rigid_transform(src, dst)
         pts.append(tpl @ R.T + t)
     if not pts:
         raise FilterParameterError("reference has no trunk templates (chest, body); build it with "
@@ -456,7 +438,7 @@ def fused_limb_skeletons(vertices, faces, labels, skeleton: Skeleton, *, fused_r
             # against the trunk is often labelled trunk, which would cut the limb's bands short
             names0 = (root_name,) + chain
             t_idx = np.flatnonzero(torso)
-            d_bone = np.min([_segment_distance(v[t_idx], skeleton[a], skeleton[b])
+            d_bone = np.min([point_segment_distance(v[t_idx], skeleton[a], skeleton[b])
                              for a, b in zip(names0[:-1], names0[1:])], axis=0)
             region[t_idx[d_bone < bone_margin * height]] = True
         names = (root_name,) + chain

@@ -66,6 +66,7 @@ from scipy.spatial import cKDTree
 from . import _mesh_kernels as _kernels
 from .body_model import JOINT_INDEX, N_PARTS, PART_IDS
 from .skeleton import Skeleton
+from .geometry import best_rigid_transform, point_segment_distance, rotation_between
 from .validation import validate_per_vertex, validate_vertices
 
 log = logging.getLogger(__name__)
@@ -107,18 +108,6 @@ _PARENT_BONE: dict[str, tuple[str, str]] = {
 }
 
 
-def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares rotation and translation with ``R @ src + t ≈ dst`` (Besl-McKay / Kabsch)."""
-    w = np.ones(len(src)) if w is None else w
-    ws = w.sum()
-    cs, cd = (w[:, None] * src).sum(0) / ws, (w[:, None] * dst).sum(0) / ws
-    H = ((src - cs) * w[:, None]).T @ (dst - cd)
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
-    R = Vt.T @ D @ U.T
-    return R, cd - R @ cs
-
-
 def _limit_turn(old: np.ndarray, new: np.ndarray, max_angle: float) -> np.ndarray:
     """Unit direction ``new``, or ``old`` turned towards it by at most ``max_angle`` radians."""
     a = old / np.linalg.norm(old)
@@ -131,19 +120,6 @@ def _limit_turn(old: np.ndarray, new: np.ndarray, max_angle: float) -> np.ndarra
     if n < 1e-12:                                  # opposite directions: keep the old one
         return a
     return np.cos(max_angle) * a + np.sin(max_angle) * perp / n
-
-
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Smallest rotation taking direction ``a`` to direction ``b``."""
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    v, c = np.cross(a, b), float(a @ b)
-    if c < -1 + 1e-9:
-        perp = np.cross(a, [1.0, 0, 0]) if abs(a[0]) < 0.9 else np.cross(a, [0, 1.0, 0])
-        perp /= np.linalg.norm(perp)
-        return 2 * np.outer(perp, perp) - np.eye(3)
-    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + K + K @ K / (1 + c)
 
 
 def rigid_fit(source: np.ndarray, target: np.ndarray, *, rotation=None, translation=None, iterations: int = 12,
@@ -185,7 +161,7 @@ def rigid_fit(source: np.ndarray, target: np.ndarray, *, rotation=None, translat
         moved = source @ R.T + t
         d, idx = tree.query(moved)
         keep = np.argpartition(d, k - 1)[:k] if k < len(d) else np.arange(len(d))
-        R2, t2 = _kabsch(moved[keep], target[idx[keep]])
+        R2, t2 = best_rigid_transform(moved[keep], target[idx[keep]])
         R, t = R2 @ R, R2 @ t + t2
         rms = float(np.sqrt(np.mean(d[keep] ** 2)))
         if np.linalg.norm(t2) < tolerance * extent and np.abs(R2 - np.eye(3)).max() < tolerance:
@@ -268,7 +244,7 @@ def realignment_reference(vertices, labels, skeleton: Skeleton, *, vertex_areas=
         m = np.flatnonzero(lab == PART_IDS[part])
         if len(m) < 10:
             continue
-        dist = _segment_distance(v[m], skeleton[a], skeleton[b])
+        dist = point_segment_distance(v[m], skeleton[a], skeleton[b])
         radii[part] = float(np.percentile(dist, 90))
         if offsets:
             m = m[dist <= radius_factor * radii[part]]
@@ -278,12 +254,6 @@ def realignment_reference(vertices, labels, skeleton: Skeleton, *, vertex_areas=
             rel = c - skeleton[a]
             offs[part] = rel - (rel @ d) * d
     return RealignmentReference(skeleton.copy(), skeleton.bone_lengths(), templates, offs, radii, radius_factor)
-
-
-def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    d = b - a
-    t = np.clip((points - a) @ d / (d @ d), 0.0, 1.0)
-    return np.linalg.norm(points - (a + t[:, None] * d), axis=1)
 
 
 @dataclass(eq=False)
@@ -416,7 +386,7 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
         joints = RIGID_PARTS[part]
         idx = [J[j] for j in joints]
         P_ref, P_cur = ref.joints[idx], cur[idx]
-        R0, t0 = _kabsch(P_ref, P_cur)
+        R0, t0 = best_rigid_transform(P_ref, P_cur)
         pts = v if whole_mesh_trunk else v[segment[part]]
         tmpl = reference.templates.get(part)
         if tmpl is None or len(v[segment[part]]) < min_vertices:
@@ -457,14 +427,14 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
             gp = _PARENT_BONE[part][0]
             # the reference angle between the parent bone and this bone, carried by the realigned parent
             # (the trunk's rotation gives the twist, then the smallest rotation onto the realigned parent bone)
-            R = _rotation_between(Rp @ (ref[parent] - ref[gp]), out[J[parent]] - out[J[gp]]) @ Rp
+            R = rotation_between(Rp @ (ref[parent] - ref[gp]), out[J[parent]] - out[J[gp]]) @ Rp
             d = R @ (ref[child] - ref[parent])
             out[J[child]] = base + length * d / np.linalg.norm(d)
             return
         r = reference.radii.get(part)
         if r is not None and len(seg) >= min_vertices:
             wj = cur if window is None else window.joints
-            near = _segment_distance(v[seg], wj[J[parent]], wj[J[child]]) <= reference.radius_factor * r
+            near = point_segment_distance(v[seg], wj[J[parent]], wj[J[child]]) <= reference.radius_factor * r
             if near.sum() >= min_vertices:
                 seg = seg[near]
         child_part = DISTAL_PART.get(part)
@@ -483,7 +453,7 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
             if off is not None:
                 # the centre of mass sits off the bone line by the reference offset, rotated with the bone
                 # (the trunk's rotation gives the twist, then the smallest rotation onto the current bone)
-                Rb = _rotation_between(Rp @ (ref[child] - ref[parent]), cur[J[child]] - cur[J[parent]]) @ Rp
+                Rb = rotation_between(Rp @ (ref[child] - ref[parent]), cur[J[child]] - cur[J[parent]]) @ Rp
                 d = d - Rb @ off
             if np.linalg.norm(d) > 1e-12:
                 d = _limit_turn(cur[J[child]] - cur[J[parent]], d, max_bone_turn)
@@ -492,7 +462,7 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
                     # anatomical range: a hand or foot turns at most ``limit`` from its reference pose
                     # relative to the (realigned) forearm or lower leg
                     gp = _PARENT_BONE[part][0]
-                    R = _rotation_between(Rp @ (ref[parent] - ref[gp]), out[J[parent]] - out[J[gp]]) @ Rp
+                    R = rotation_between(Rp @ (ref[parent] - ref[gp]), out[J[parent]] - out[J[gp]]) @ Rp
                     d = _limit_turn(R @ (ref[child] - ref[parent]), d, limit)
                 out[J[child]] = base + length * d
                 return
@@ -516,7 +486,7 @@ def realign_skeleton(vertices, labels, skeleton: Skeleton, *, reference: Realign
         # skull turns about its centre at little cost). So the neck keeps its direction from the skull's
         # centre but is put at its reference distance from it.
         ref_dir = ref["head_top"] - ref["neck"]
-        R0 = _rotation_between(Rc @ ref_dir, cur[J["head_top"]] - cur[J["neck"]]) @ Rc
+        R0 = rotation_between(Rc @ ref_dir, cur[J["head_top"]] - cur[J["neck"]]) @ Rc
         t0 = cur[J["neck"]] - R0 @ ref["neck"]
         Rh, th, rms = rigid_fit(head_tmpl, v, rotation=R0, translation=t0, iterations=iterations, tree=whole_tree())
         fits["head"] = (Rh, th, rms)

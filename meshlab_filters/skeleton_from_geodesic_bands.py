@@ -79,6 +79,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 
 from .body_model import JOINT_INDEX, JOINT_NAMES
 from .errors import SkeletonInitialisationError
+from .geometry import vertex_areas
 from .skeleton import Skeleton
 from .validation import validate_mesh
 
@@ -214,14 +215,6 @@ def _edge_graph(vertices, faces):
     A = sp.coo_matrix((np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]]))),
                       shape=(n, n)).tocsr()
     return e, w, A, counts
-
-
-def _vertex_areas(vertices, faces):
-    a = 0.5 * np.linalg.norm(np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]],
-                                      vertices[faces[:, 2]] - vertices[faces[:, 0]]), axis=1)
-    out = np.zeros(len(vertices))
-    np.add.at(out, faces.ravel(), np.repeat(a / 3.0, 3))
-    return out
 
 
 def _genus(n_vertices, edges, edge_face_counts, n_faces) -> int:
@@ -570,7 +563,7 @@ def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: f
         edges, lengths, A, counts = e_all, w_all, A_all, c_all
     else:
         edges, lengths, A, counts = _edge_graph(v, f)
-    areas = _vertex_areas(v, f)
+    areas = vertex_areas(v, f)
     genus = _genus(len(v), edges, counts, len(f))
     width_floor = min_band_width * float(lengths.mean())
     timings["graph"] = time.perf_counter() - t0

@@ -89,14 +89,19 @@ def _rotate_chain(skel: Skeleton, root: str, chain, angle: float) -> Skeleton:
     return Skeleton(j)
 
 
+def _limbs_turned(skel: Skeleton, degrees: float, limbs=("l_arm", "r_arm", "l_leg", "r_leg")) -> Skeleton:
+    """``skel`` with the chain of every limb in ``limbs`` turned ``degrees`` about its root joint."""
+    for g in limbs:
+        root, chain = LIMB_CHAINS[g]
+        skel = _rotate_chain(skel, root, chain, np.radians(degrees))
+    return skel
+
+
 def test_fused_limbs_are_found_again_from_a_wrong_skeleton(touch_frame):
     fr = touch_frame
     truth = fr.skeleton
     h = truth.height()
-    wrong = truth
-    for g in ("l_arm", "r_arm", "l_leg", "r_leg"):
-        root, chain = LIMB_CHAINS[g]
-        wrong = _rotate_chain(wrong, root, chain, np.radians(25))
+    wrong = _limbs_turned(truth, 25)
     res = fused_limb_skeletons(fr.vertices, fr.faces, fr.labels, wrong, lengths=truth.bone_lengths())
     assert {"l_arm", "r_arm"} <= set(res.limbs), f"the arms touch the thighs: {res!r}"
     for g in res.limbs:
@@ -163,10 +168,7 @@ def test_the_meshset_filter_adds_the_re_extracted_skeleton_and_paths(touch_frame
 
     fr = touch_frame
     adapter.save_mesh(tmp_path / "frame.ply", MeshData(fr.vertices, fr.faces))
-    wrong = fr.skeleton
-    for g in ("l_arm", "r_arm"):
-        root, chain = LIMB_CHAINS[g]
-        wrong = _rotate_chain(wrong, root, chain, np.radians(25))
+    wrong = _limbs_turned(fr.skeleton, 25, limbs=("l_arm", "r_arm"))
     write_skeleton(tmp_path / "wrong.json", wrong)
     write_skeleton(tmp_path / "true.json", fr.skeleton)
     ms = pymeshlab.MeshSet()
@@ -201,10 +203,7 @@ def test_with_the_trunk_surface_a_limb_hidden_by_wrong_labels_is_found(touch_fra
     fr = touch_frame
     truth = fr.skeleton
     h = truth.height()
-    wrong = truth
-    for g in ("l_arm", "r_arm"):
-        root, chain = LIMB_CHAINS[g]
-        wrong = _rotate_chain(wrong, root, chain, np.radians(20))
+    wrong = _limbs_turned(truth, 20, limbs=("l_arm", "r_arm"))
     topo = mesh_topology(fr.vertices, fr.faces)
     labels = segment_by_skeleton(fr.vertices, fr.faces, wrong, topology=topo).labels
     by_labels = fused_limb_skeletons(fr.vertices, fr.faces, labels, wrong, topology=topo, keep_better_fit=False)
@@ -234,10 +233,7 @@ def test_the_tracker_can_re_extract_fused_limbs(touch_frame, monkeypatch):
     fr = touch_frame
     truth = fr.skeleton
     h = truth.height()
-    wrong = truth
-    for g in ("l_arm", "r_arm"):
-        root, chain = LIMB_CHAINS[g]
-        wrong = _rotate_chain(wrong, root, chain, np.radians(12))
+    wrong = _limbs_turned(truth, 12, limbs=("l_arm", "r_arm"))
     calls = []
     original = extract_module.fused_limb_skeletons
 

@@ -45,7 +45,8 @@ from ..skeleton import Skeleton
 from .motions import MOTIONS, motion_pose
 from .pose_and_skin import (REGION_COLORS, RiggedBody, apply_rest_corrections, forward_kinematics, pose_joints,
                             pose_points, skin_vertices)
-from .reconstruct_visual_hull import reconstruct_visual_hull, topology, vertex_normals
+from ..geometry import vertex_normals
+from .reconstruct_visual_hull import reconstruct_visual_hull, topology
 
 log = logging.getLogger(__name__)
 

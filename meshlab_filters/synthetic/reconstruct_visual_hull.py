@@ -387,18 +387,6 @@ def remove_unreferenced(vertices, faces):
     return np.asarray(vertices)[used], remap[F]
 
 
-def vertex_normals(vertices, faces) -> np.ndarray:
-    """Area-weighted unit vertex normals ``(n, 3)``."""
-    V = np.asarray(vertices, np.float64)
-    fn = np.cross(V[faces[:, 1]] - V[faces[:, 0]], V[faces[:, 2]] - V[faces[:, 0]])
-    N = np.zeros_like(V)
-    for k in range(3):
-        np.add.at(N, faces[:, k], fn)
-    L = np.linalg.norm(N, axis=1, keepdims=True)
-    L[L == 0] = 1
-    return N / L
-
-
 def topology(vertices, faces) -> tuple[int, int]:
     """``(n_components, genus)`` of a closed triangle mesh (Euler: V - E + F = 2 (C - g))."""
     import scipy.sparse as sp
