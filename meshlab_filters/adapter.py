@@ -8,8 +8,10 @@ layers, layer transforms), and loads and saves mesh files atomically.
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +42,43 @@ class _LazyModule:
 
 
 pymeshlab = _LazyModule("pymeshlab")
+
+log = logging.getLogger(__name__)
+
+# pymeshlab changes the process's working directory to a file's folder while it
+# loads it, and leaves it there when the load fails; one lock for every guarded
+# call, so that no thread records another one's temporary directory.
+_WORKING_DIRECTORY_LOCK = threading.RLock()
+
+
+@contextlib.contextmanager
+def kept_working_directory():
+    """Run pymeshlab file I/O (load, save, filter scripts) without it changing the working directory.
+
+    pymeshlab 2025.7 changes the process's working directory to the folder of
+    a file it fails to load and does not change it back, so every relative
+    path used afterwards (the next frames of a sequence) points elsewhere.
+    Inside this context the working directory is restored on the way out,
+    whatever happened; the calls are serialised between threads (the working
+    directory is shared by the whole process). Paths given to pymeshlab
+    should still be absolute.
+    """
+    with _WORKING_DIRECTORY_LOCK:
+        try:
+            before = os.getcwd()
+        except OSError:  # the working directory was removed: nothing to restore
+            before = None
+        try:
+            yield
+        finally:
+            if before is not None:
+                try:
+                    now = os.getcwd()
+                except OSError:
+                    now = None
+                if now != before:
+                    log.debug("pymeshlab changed the working directory to %s; restoring %s", now, before)
+                    os.chdir(before)
 
 # Formats pymeshlab reads (by extension), used to pick frames out of a folder.
 MESH_EXTENSIONS = (".ply", ".obj", ".off", ".stl", ".vmi", ".ptx", ".gltf", ".glb", ".3ds", ".dae", ".wrl", ".x3d", ".x3dv", ".nxs", ".nxz", ".e57", ".pts", ".apts", ".xyz", ".asc", ".tri", ".bre", ".ctm", ".fbx", ".gts", ".json", ".las", ".laz", ".wrz", ".xyz")
@@ -144,11 +183,12 @@ def preserved_filter_script(ms: "pymeshlab.MeshSet"):
     fd, snap = tempfile.mkstemp(suffix=".mlx")
     os.close(fd)
     try:
-        ms.save_filter_script(snap)
+        with kept_working_directory():
+            ms.save_filter_script(snap)
         yield
     finally:
         ms.clear_filter_script()
-        with quiet_stdout():
+        with quiet_stdout(), kept_working_directory():
             ms.load_filter_script(snap)
         os.unlink(snap)
 
@@ -326,24 +366,88 @@ def load_mesh(path, *, attributes=()) -> MeshData:
 
 
 def load_meshset(path) -> "pymeshlab.MeshSet":
-    """A new MeshSet with the mesh file at ``path`` loaded (clear error when unreadable)."""
+    """A new MeshSet with the mesh file at ``path`` loaded.
+
+    The path is made absolute first and the working directory is kept (see
+    :func:`kept_working_directory`), so a file that fails to load does not
+    change how the next relative path is read.
+
+    Raises
+    ------
+    InvalidMeshError
+        One sentence naming the file and what is wrong with it: missing, a
+        folder, empty, not readable, an unknown format, or contents pymeshlab
+        cannot read (with pymeshlab's reason).
+    """
     path = Path(path)
-    if not path.is_file():
-        raise InvalidMeshError(f"{path}: no such file")
-    if path.stat().st_size == 0:
+    full = path.absolute()
+    if not full.exists():
+        raise InvalidMeshError(f"{path}: no such file (expected a mesh file)")
+    if full.is_dir():
+        raise InvalidMeshError(f"{path}: a folder, expected a mesh file")
+    if not full.is_file():
+        raise InvalidMeshError(f"{path}: not a regular file, expected a mesh file")
+    if full.stat().st_size == 0:
         raise InvalidMeshError(f"{path}: empty file, expected a mesh")
+    if not os.access(full, os.R_OK):
+        raise InvalidMeshError(f"{path}: permission denied, the mesh file is not readable")
     ms = pymeshlab.MeshSet()
     try:
-        ms.load_new_mesh(str(path))
+        with kept_working_directory():
+            ms.load_new_mesh(str(full))
     except pymeshlab.PyMeshLabException as exc:
-        raise InvalidMeshError(f"{path}: cannot read as a mesh: {str(exc).strip()}") from None
+        raise InvalidMeshError(unreadable_mesh_message(path, str(exc))) from None
     return ms
 
 
+def unreadable_mesh_message(path, pymeshlab_text: str) -> str:
+    """One sentence for a mesh file pymeshlab failed to load, from its multi-line message.
+
+    Parameters
+    ----------
+    path : path
+        The file, as the caller named it.
+    pymeshlab_text : str
+        ``str()`` of the :class:`pymeshlab.PyMeshLabException`: five lines
+        for a file it cannot parse (``Unable to open file: …``, ``Error
+        encountered while loading file:``, the quoted file name, an empty
+        line, ``Error details: Header not found``), one line for an unknown
+        format (``Unknown format for load: qqq``).
+
+    Returns
+    -------
+    str
+        e.g. ``"f.ply: cannot read as a mesh: not a valid PLY file (pymeshlab: header not found)"``.
+    """
+    path = Path(path)
+    ext = path.suffix.lower()
+    text = " ".join(pymeshlab_text.split()) if pymeshlab_text else ""
+    if text.startswith("Unknown format for load"):
+        known = ", ".join(MESH_EXTENSIONS[:6])
+        if not ext:
+            return f"{path}: no file extension, so the mesh format is unknown (expected one of {known}, ...)"
+        return f"{path}: unknown mesh format '{ext}' (expected one of {known}, ...)"
+    reasons = []
+    for line in pymeshlab_text.splitlines():
+        line = line.strip()
+        if (not line or line.startswith("Unable to open file") or line.startswith("Error encountered while loading")
+                or line.strip('"') in (path.name, str(path))):
+            continue
+        if line.startswith("Error details:"):
+            line = line[len("Error details:"):].strip()
+        if line:
+            reasons.append(line.rstrip("."))
+    reason = "; ".join(reasons) or "no reason given"
+    reason = reason[0].lower() + reason[1:] if reason[:2] != reason[:2].upper() else reason
+    kind = f"a valid {ext[1:].upper()} file" if ext else "a mesh file"
+    return f"{path}: cannot read as a mesh: not {kind} (pymeshlab: {reason})"
+
+
 def save_current_mesh_atomic(ms: "pymeshlab.MeshSet", path, **kwargs) -> None:
-    """``ms.save_current_mesh`` to a temporary file, then rename onto ``path``."""
-    with atomic_path(path) as tmp:
-        ms.save_current_mesh(tmp, **kwargs)
+    """``ms.save_current_mesh`` to a temporary file (absolute path, working directory kept), then rename onto ``path``."""
+    with atomic_path(Path(path).absolute()) as tmp:
+        with kept_working_directory():
+            ms.save_current_mesh(str(tmp), **kwargs)
 
 
 def save_mesh(path, data: MeshData, *, binary: bool = True) -> None:

@@ -452,24 +452,27 @@ def _builtin_run_text(steps, ms) -> str:
 
 
 def _pymeshlab_script_steps(ms) -> list[PresetStep]:
+    from .adapter import kept_working_directory
+
     fd, path = tempfile.mkstemp(suffix=".mlx")
     os.close(fd)
     try:
-        ms.save_filter_script(path)
+        with kept_working_directory():
+            ms.save_filter_script(path)
         return read_preset(path).steps
     finally:
         os.unlink(path)
 
 
 def _load_script_steps(ms, steps) -> None:
-    from .adapter import quiet_stdout
+    from .adapter import kept_working_directory, quiet_stdout
 
     fd, path = tempfile.mkstemp(suffix=".mlx")
     os.close(fd)
     try:
         Path(path).write_text(preset_to_text(Preset(steps)), encoding="utf-8")
         ms.clear_filter_script()
-        with quiet_stdout():
+        with quiet_stdout(), kept_working_directory():
             ms.load_filter_script(path)
     finally:
         os.unlink(path)
@@ -497,7 +500,7 @@ def run_preset(ms, preset) -> list:
     """
     import pymeshlab
 
-    from .adapter import quiet_stdout
+    from .adapter import kept_working_directory, quiet_stdout
     from .registry import apply_custom_filter, find_by_display_name
 
     preset = read_preset(preset)
@@ -527,7 +530,7 @@ def run_preset(ms, preset) -> list:
         os.close(fd)
         try:
             Path(path).write_text(_builtin_run_text(run, ms), encoding="utf-8")
-            with quiet_stdout():
+            with quiet_stdout(), kept_working_directory():
                 ms.load_filter_script(path)
                 try:
                     ms.apply_filter_script()

@@ -306,10 +306,13 @@ _depth = threading.local()
 
 def builtin_script_length(ms) -> int:
     """How many built-in filters pymeshlab has recorded for ``ms`` so far."""
+    from .adapter import kept_working_directory
+
     fd, path = tempfile.mkstemp(suffix=".mlx")
     os.close(fd)
     try:
-        ms.save_filter_script(path)
+        with kept_working_directory():
+            ms.save_filter_script(path)
         with open(path, encoding="utf-8") as fh:
             return fh.read().count("<filter ")
     finally:
