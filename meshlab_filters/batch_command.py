@@ -2,6 +2,9 @@
 from __future__ import annotations
 
 import logging
+from pathlib import Path
+
+from .cli_types import plural, progress_wanted
 
 log = logging.getLogger(__name__)
 
@@ -24,6 +27,9 @@ def run(args) -> int:
 
     summary = run_batch(args.sequences_dir, args.out, workers=args.workers, scheduler=args.scheduler,
                         track_args=tuple(shlex.split(args.track_args)), register=not args.no_register,
-                        window=args.window, features=args.features)
-    log.info("%r -> %s", summary, args.out)
+                        window=args.window, features=args.features, progress=progress_wanted(args))
+    statuses = [r.get("status") for r in summary.results.values()]
+    counts = ", ".join(f"{statuses.count(s)} {s}" for s in ("done", "partial", "failed") if statuses.count(s))
+    log.info("batch: %s: %s in %.1f s on %s -> %s", plural(len(statuses), "sequence"), counts or "nothing to do",
+             summary.seconds, summary.backend, Path(args.out) / "batch_report.json")
     return 0 if summary.ok else 1

@@ -1,4 +1,4 @@
-"""``meshlab-filters export-mlp OUT [--range A-B] [--previews]``: MeshLab projects (and preview pictures)."""
+"""``meshlab-filters export-mlp RUN [--out DIR] [--range A-B] [--previews]``: MeshLab projects (and preview pictures)."""
 from __future__ import annotations
 
 import argparse
@@ -13,17 +13,17 @@ def _range(text: str):
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("out_dir", metavar="OUT", help="output folder of a 'track' run")
+    parser.add_argument("out_dir", metavar="RUN", help="output folder of a 'track' run")
+    parser.add_argument("--out", metavar="DIR", help="folder for the .mlp projects (default: RUN/projects)")
     parser.add_argument("--range", type=_range, metavar="A-B", help="also one project holding frames A..B (1-based)")
     parser.add_argument("--previews", action="store_true", help="also a front/side preview PNG per frame")
 
 
 def run(args) -> int:
-    from .export_meshlab_project import write_projects
+    from .cli_types import progress_wanted
+    from .export_meshlab_project import export_meshlab
 
-    write_projects(args.out_dir, frame_range=args.range)
-    if args.previews:
-        from .render_previews import write_run_previews
-
-        write_run_previews(args.out_dir)
+    # every argument is checked against the run before anything is written
+    export_meshlab(args.out_dir, frame_range=args.range, previews=args.previews, project_dir=args.out,
+                   progress=progress_wanted(args))
     return 0

@@ -1,9 +1,11 @@
-"""``meshlab-filters register OUT --window t --features 20``: rotations of the parts of a tracked sequence.
+"""``meshlab-filters register RUN --window t --features 20``: rotations of the parts of a tracked sequence.
 
 Runs :func:`meshlab_filters.register_parts_over_time.register_tracked_folder`
 on a tracked output folder and writes ``markers`` and ``rotations`` into every
 ``skeletons/<stem>.json``. Resumable: frames already registered with the same
-parameters are skipped unless ``--force``.
+parameters are skipped unless ``--force``. Shows progress over the frames and
+the registered pairs; ends with a one-line summary (``--json``: the summary as
+one JSON line on stdout, for scripts).
 """
 from __future__ import annotations
 
@@ -12,20 +14,17 @@ import json
 import logging
 import sys
 
-from .cli_types import int_at_least, number_in
+from .cli_types import int_at_least, number_in, plural, progress_wanted
 
 log = logging.getLogger(__name__)
-
-
-
-
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the options of ``meshlab-filters register``."""
     from .registration import ERRORS, UPDATES
 
-    parser.add_argument("out", metavar="OUT", help="tracked output folder (skeletons/ and meshes/ of a sequence run)")
+    parser.add_argument("out", metavar="RUN", help="output folder of a 'track' run (skeletons/ and meshes/); "
+                                                   "its skeletons are updated")
     parser.add_argument("--window", "-t", type=int_at_least(1), default=2,
                         help="frames on each side registered with each frame, t of eq. 6.4 (default: %(default)s; "
                              "t = 1 accumulates the small bias of each step, see docs/benchmarks/registration.md)")
@@ -53,6 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         default=50.0, help="lowest percentage of eq. 6.1 per part used by the refinement updates "
                                            "(default: %(default)s)")
     parser.add_argument("--force", action="store_true", help="recompute and rewrite frames already registered")
+    parser.add_argument("--json", action="store_true",
+                        help="also print the summary as one JSON line on stdout (frames, written, seconds, ...)")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
 
@@ -68,8 +69,24 @@ def run(args) -> int:
                                       normal_smoothing=args.normal_smoothing,
                                       objective_normal_smoothing=args.icp_normal_smoothing,
                                       refinement_iterations=args.refinement_iterations,
-                                      refinement_percentile=args.refinement_features)
-    log.info("register: %d frames, %d written, %d skipped (%.2f s)", summary["frames"], summary["written"],
-             summary["skipped"], summary["seconds"])
-    sys.stdout.write(json.dumps(summary) + "\n")
+                                      refinement_percentile=args.refinement_features,
+                                      progress=progress_wanted(args))
+    log.info("register: %s", summary_line(summary, args.out))
+    if args.json:
+        sys.stdout.write(json.dumps(summary) + "\n")
     return 0
+
+
+def summary_line(summary: dict, out) -> str:
+    """``"20 frames: 20 registered in 9.6 s; 41 part rotations not measured -> OUT/skeletons"``."""
+    from pathlib import Path
+
+    written, skipped = summary["written"], summary["skipped"]
+    counts = [f"{written} registered"] if written or not skipped else []
+    if skipped:
+        counts.append(f"{skipped} already registered")
+    text = f"{plural(summary['frames'], 'frame')}: {', '.join(counts)} in {summary['seconds']:.1f} s"
+    unmeasured = summary.get("unmeasured_part_frames", 0)
+    if unmeasured:
+        text += f"; {plural(unmeasured, 'part rotation')} not measured (see report.json)"
+    return f"{text} -> {Path(out) / 'skeletons'}"

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,10 +37,11 @@ def _has_frames(folder: Path) -> bool:
 
 
 def find_sequences(root) -> dict:
-    """``{name: frames folder}`` for every sequence under ``root``, in natural order."""
-    root = Path(root)
+    """``{name: frames folder}`` (absolute paths) for every sequence under ``root``, in natural order."""
+    given = Path(root)
+    root = given.absolute()
     if not root.is_dir():
-        raise BatchError(f"{root}: not a folder of sequences")
+        raise BatchError(f"{given}: not a folder of sequences")
     found = {}
     for sub in sorted((p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")), key=lambda p: natural_key(p.name)):
         if (sub / "frames").is_dir() and _has_frames(sub / "frames"):
@@ -52,10 +54,12 @@ def find_sequences(root) -> dict:
 
 
 def process_sequence(name: str, frames_dir: str, out_dir: str, *, track_args: tuple = (), register: bool = True,
-                     window: int = 2, features: float = 20.0, worker: bool = True) -> dict:
+                     window: int = 2, features: float = 20.0, worker: bool = True,
+                     progress: bool | None = None) -> dict:
     """Track (and register) one sequence with the single-sequence commands; never raises.
 
     ``worker``: running in a worker process (its log lines get the sequence's name).
+    ``progress``: ``False`` runs the stages with ``--no-progress``.
     """
     import logging as _logging
 
@@ -68,11 +72,15 @@ def process_sequence(name: str, frames_dir: str, out_dir: str, *, track_args: tu
         _logging.basicConfig(level=_logging.INFO, format=f"%(levelname)s [{name}]: %(message)s")
     t0 = time.perf_counter()
     result = {"sequence": name, "frames_dir": str(frames_dir), "out": str(out_dir)}
+    # a worker process on the same terminal as the parent's bar draws no bars of its own (its progress
+    # lines, without a terminal, are kept: they carry the sequence's name)
+    quiet = ["--no-progress"] if progress is False or (worker and sys.stderr is not None and sys.stderr.isatty()) else []
     try:
-        code = main(["track", str(frames_dir), "--out", str(out_dir), *track_args])
+        code = main([*quiet, "track", str(frames_dir), "--out", str(out_dir), *track_args])
         result["track_exit"] = code
         if register and code == 0:
-            result["register_exit"] = main(["register", str(out_dir), "--window", str(window), "--features", str(features)])
+            result["register_exit"] = main([*quiet, "register", str(out_dir), "--window", str(window),
+                                            "--features", str(features)])
         failed_frames = _track_summary(out_dir).get("failed", 0)
         if code != 0:
             result["status"] = "failed"
@@ -129,7 +137,7 @@ def run_batch(sequences_dir, out_dir, *, workers: int = 1, scheduler: str | None
     connect_timeout : float
         Seconds to wait for the scheduler.
     """
-    from tqdm import tqdm
+    from .progress import progress_bar
 
     seqs = find_sequences(sequences_dir)
     out = Path(out_dir).resolve()
@@ -137,15 +145,15 @@ def run_batch(sequences_dir, out_dir, *, workers: int = 1, scheduler: str | None
     if out == src or src in out.parents:
         raise BatchError(f"output folder {out} is inside the input folder {src}; choose another --out")
     out.mkdir(parents=True, exist_ok=True)
-    kw = dict(track_args=tuple(track_args), register=register, window=window, features=features)
+    kw = dict(track_args=tuple(track_args), register=register, window=window, features=features, progress=progress)
     jobs = {name: (name, str(frames), str(out / name)) for name, frames in seqs.items()}
     per_seq_args = {}
     for name, frames in seqs.items():
         init = next((p for p in (frames / "init_skeleton.json", frames.parent / "init_skeleton.json") if p.is_file()), None)
         per_seq_args[name] = ("--skeleton", str(init)) if init is not None and "--skeleton" not in track_args else ()
-    summary = BatchSummary(backend="dask" if scheduler else f"{workers} processes")
+    summary = BatchSummary(backend="dask" if scheduler else f"{workers} process{'' if workers == 1 else 'es'}")
     t0 = time.perf_counter()
-    bar = tqdm(total=len(jobs), desc="sequences", unit="seq", disable=(not progress) if progress is not None else None)
+    bar = progress_bar(total=len(jobs), desc="batch", unit="sequence", enabled=progress)
 
     def done(res):
         summary.results[res["sequence"]] = res

@@ -20,10 +20,6 @@ from .cli_types import int_at_least, number_in
 log = logging.getLogger(__name__)
 
 
-
-
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the options of ``meshlab-filters init-skeleton``."""
     parser.add_argument("frame", metavar="FRAME", help="one well-defined frame (genus 0, limbs apart), e.g. frames/f1.ply")
@@ -64,5 +60,7 @@ def run(args) -> int:
     write_skeleton(out, skel)
     if args.ply:
         write_skeleton_ply(args.ply, skel)
-    log.info("%s: %r -> %s", frame.name, res, out)
+    log.info("init-skeleton: %s -> %s%s (body height %.4g, %d geodesic bands)", frame.name, out,
+             f" and {args.ply}" if args.ply else "", res.body_height, res.n_bands)
+    log.debug("%r", res)
     return 0

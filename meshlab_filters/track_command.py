@@ -14,13 +14,9 @@ import argparse
 import logging
 from pathlib import Path
 
-from .cli_types import int_at_least, number_in
+from .cli_types import failures_summary, frames_summary, int_at_least, number_in, progress_wanted
 
 log = logging.getLogger(__name__)
-
-
-
-
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -56,12 +52,13 @@ def run(args) -> int:
 
     summary = track_folder(args.frames_dir, args.out, skeleton=args.skeleton, preset=args.preset,
                            predictor=args.predictor, max_iterations=args.iterations, tolerance=args.tolerance,
-                           color=args.color, force=args.force, workers=args.workers)
+                           color=args.color, force=args.force, workers=args.workers, progress=progress_wanted(args))
     out = Path(args.out)
-    log.info("track: %d frames done, %d already done, %d failed -> %s (skeletons/, labels/, meshes/, areas.csv)",
-             len(summary.done), len(summary.skipped), len(summary.failed), out)
+    log.info("track: %s -> %s (skeletons/, labels/, meshes/, areas.csv)", frames_summary(summary, "tracked"), out)
     for stem, why in summary.failed.items():
         log.warning("frame %s failed: %s", stem, why)
-    if summary.failed:
-        log.warning("%d frames failed; the others were tracked (details in %s)", len(summary.failed), out / "report.json")
+    failures = failures_summary(summary, "tracked")
+    if failures:
+        (log.warning if summary.exit_status == 0 else log.error)("track: %s (details in %s)", failures,
+                                                                 out / "report.json")
     return summary.exit_status
