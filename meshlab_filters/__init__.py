@@ -14,6 +14,18 @@ __version__ = "0.1.0"
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 
+#: Names read from a submodule on first access (``meshlab_filters.load_run(OUT)``), so that
+#: ``import meshlab_filters`` imports no more than it needs.
+_LAZY = {"load_run": "run_data", "Run": "run_data", "Frame": "run_data"}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 if not os.environ.get("MESHLAB_FILTERS_NO_PYMESHLAB"):
     from .registry import (filter_list, print_filter_list, print_filter_parameter_list,  # noqa: F401
                            install_filters)

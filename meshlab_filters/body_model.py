@@ -90,12 +90,18 @@ ADJACENT_PARTS: frozenset[frozenset[str]] = frozenset(
     if p != q and ({a1, b1} & {a2, b2}))
 
 #: One distinct display colour per part (RGB, 0-255), index ``id - 1``.
+#: Chosen so that every two parts differ by a CIEDE2000 colour difference of at
+#: least 24 (the previous palette had pairs at 14-15: body/r_hand,
+#: l_upper_leg/l_foot), every part and the unassigned grey or the white page by
+#: at least 20, and parts that share a joint by at least 54. Selected by a
+#: max-min search over the sRGB grid of step 17 (lightness 35-88, chroma > 30),
+#: then assigned to parts to keep neighbours and left/right pairs far apart.
 PART_COLORS: tuple[tuple[int, int, int], ...] = (
-    (230, 25, 75), (60, 180, 75), (255, 225, 25),
-    (0, 130, 200), (245, 130, 48), (145, 30, 180),
-    (70, 240, 240), (240, 50, 230), (210, 245, 60),
-    (250, 190, 212), (0, 128, 128), (220, 190, 255),
-    (170, 110, 40), (128, 0, 0), (170, 255, 195),
+    (153, 51, 17), (204, 221, 0), (255, 102, 136),
+    (0, 102, 221), (255, 204, 153), (221, 51, 255),
+    (255, 204, 255), (136, 102, 0), (153, 187, 255),
+    (0, 187, 119), (170, 0, 85), (0, 136, 153),
+    (0, 102, 51), (255, 102, 34), (0, 238, 255),
 )
 UNASSIGNED_COLOR = (128, 128, 128)
 

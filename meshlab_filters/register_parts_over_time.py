@@ -50,6 +50,7 @@ from .body_model import MAIN_BONE, PART_IDS, PART_NAMES
 from .curvature_features import (compute_vertex_normals, matched_feature_thresholds, smooth_vertex_normals,
                                  surface_curvature_feature)
 from .errors import FilterParameterError, InvalidMeshError, InvalidSkeletonError
+from .progress import progress_bar
 from .registration import ICPCriteria, register_icp, register_twist, rigid_fit, rotation_angle_degrees
 from .skeleton import Skeleton
 from .validation import validate_per_vertex, validate_vertices
@@ -327,9 +328,9 @@ def _worst_links(links: dict, M: np.ndarray, threshold: float) -> list:
     return out
 
 
-def _curvatures(V, faces, normals, normal_smoothing) -> list:
+def _curvatures(V, faces, normals, normal_smoothing, progress=False) -> list:
     return [surface_curvature_feature(v, f, vertex_normals=nm, normal_smoothing=normal_smoothing)
-            for v, f, nm in zip(V, faces, normals)]
+            for v, f, nm in progress_bar(list(zip(V, faces, normals)), desc="register: features", enabled=progress)]
 
 
 def _lowest_per_part(C, L, percentile) -> list:
@@ -361,7 +362,7 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
                              objective_normal_smoothing: int | None = None,
                              refinement_iterations: int = DEFAULT_REFINEMENT_ITERATIONS,
                              refinement_percentile: float | None = None,
-                             twist_only_parts=()) -> TemporalRegistration:
+                             twist_only_parts=(), progress: bool | None = False) -> TemporalRegistration:
     """Register every part of every frame to the same part in frames ``n±1 ... n±t``.
 
     Parameters
@@ -450,6 +451,11 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
         the bone direction of the rotation is the tracked one and the
         registration only decides the rotation about the bone. Default:
         all three markers from eq. 6.4, as in the thesis.
+    progress : bool or None
+        Show progress (:func:`meshlab_filters.progress.progress_bar`) over the
+        frames while the normals and the features are computed, then over the
+        registered pairs. Default ``False``; ``None`` = a bar on a terminal,
+        log lines otherwise.
 
     Returns
     -------
@@ -493,7 +499,8 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
     if objective_normal_smoothing:
         if faces is None:
             raise InvalidMeshError("objective_normal_smoothing needs faces, got None")
-        N = [smooth_vertex_normals(v, f, nm, iterations=int(objective_normal_smoothing)) for v, f, nm in zip(V, faces, NF)]
+        N = [smooth_vertex_normals(v, f, nm, iterations=int(objective_normal_smoothing))
+             for v, f, nm in progress_bar(list(zip(V, faces, NF)), desc="register: normals", enabled=progress)]
     C = None  # eq. 6.1 per frame, computed when needed
     if feature_masks is not None:
         F = [np.asarray(validate_per_vertex(m, len(v), what="feature mask", name=f"frame {i}")).astype(bool)
@@ -503,7 +510,7 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
     else:
         if faces is None:
             raise InvalidMeshError(f"percentile={p:g} needs faces to compute the curvature features (eq. 6.1)")
-        C = _curvatures(V, faces, NF, normal_smoothing)
+        C = _curvatures(V, faces, NF, normal_smoothing, progress)
         F = _lowest_per_part(C, L, p)
     # the source of the refinement updates: the lowest refinement_percentile % of eq. 6.1, or all vertices
     if refinement_percentile is None:
@@ -517,7 +524,7 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
         if faces is None:
             raise InvalidMeshError(f"refinement_percentile={rp:g} needs faces to compute eq. 6.1")
         if C is None:
-            C = _curvatures(V, faces, NF, normal_smoothing)
+            C = _curvatures(V, faces, NF, normal_smoothing, progress)
         FR = _lowest_per_part(C, L, rp)
     if parts is None:
         present = set(np.unique(L[0]).tolist())
@@ -547,6 +554,8 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
         raise FilterParameterError(f"max_link_disagreement: expected a positive angle in degrees or None, got {max_link_disagreement!r}")
     unmeasured = [set() for _ in range(n_frames)]
     t0 = time.perf_counter()
+    pairs = progress_bar(total=len(parts) * sum(max(0, n_frames - k) for k in range(1, t + 1)), desc="register",
+                         unit="pair", enabled=progress)
     for part in _part_order(parts):
         pid = PART_IDS[part]
         ja, jb = MAIN_BONE[part]
@@ -580,6 +589,7 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
         step_R = np.eye(3)
         for k in range(1, t + 1):
             for n in range(n_frames - k):
+                pairs.update(1)
                 m = n + k
                 if m >= n_frames or not (ok[n] and ok[m]):
                     continue
@@ -666,6 +676,7 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
             rotations[f][part] = T[:3, :3]
         if any(part in u for u in unmeasured):
             log.info("%s: rotation not measured in %d of %d frames", part, sum(part in u for u in unmeasured), n_frames)
+    pairs.close()
     log.info("registered %d parts over %d frames (t=%d, %g%% features) in %.2f s", len(parts), n_frames, t, p,
              time.perf_counter() - t0)
     return TemporalRegistration(markers, rotations, t, p, pair_results, rejected, unmeasured)
@@ -695,6 +706,25 @@ def _params_record(window: int, percentile: float, error: str, normal_scale, cri
             "relative_error_change": float(criteria.relative_error_change)}
 
 
+def _record_registration(out: Path, record: dict, parts, reg: TemporalRegistration, stems: list, summary: dict) -> None:
+    """The ``register`` stage in ``report.json``: parameters, time, and per frame what was not measured or did not converge."""
+    from .sequence import record_stage
+
+    not_converged = sorted(((p, n, m) for (p, n, m), r in reg.pair_results.items() if not r.converged),
+                           key=lambda k: (k[1], k[2], PART_NAMES.index(k[0])))
+    frames = {}
+    for f, s in enumerate(stems):
+        icp = sorted({p for p, n, m in not_converged if f in (n, m)}, key=PART_NAMES.index)
+        frames[s] = {"status": "done", "unmeasured": sorted(reg.unmeasured[f], key=PART_NAMES.index),
+                     "icp_not_converged": icp,
+                     "rejected_links": sum(1 for _, n, m in reg.rejected_links if f in (n, m))}
+    record_stage(out, "register", parameters={**record, "parts": None if parts is None else list(parts)},
+                 seconds=summary["seconds"], frames=frames,
+                 summary={**summary, "not_converged": [f"{p}: {stems[n]} -> {stems[m]}" for p, n, m in not_converged],
+                          "frames_with_unmeasured_parts": [s for f, s in enumerate(stems) if reg.unmeasured[f]]},
+                 outputs=[out / "skeletons"])
+
+
 def register_tracked_folder(out_dir, *, window: int = 2, percentile: float = 20.0, force: bool = False,
                             error: str = "normal_weighted", criteria: ICPCriteria | None = None,
                             normal_scale: float | None = None, update: str | None = None, parts=None,
@@ -702,7 +732,8 @@ def register_tracked_folder(out_dir, *, window: int = 2, percentile: float = 20.
                             normal_smoothing: int = DEFAULT_NORMAL_SMOOTHING,
                             objective_normal_smoothing: int = DEFAULT_OBJECTIVE_NORMAL_SMOOTHING,
                             refinement_iterations: int = DEFAULT_REFINEMENT_ITERATIONS,
-                            refinement_percentile: float = DEFAULT_REFINEMENT_PERCENTILE) -> dict:
+                            refinement_percentile: float = DEFAULT_REFINEMENT_PERCENTILE,
+                            progress: bool | None = None) -> dict:
     """Run :func:`register_parts_over_time` on a tracked output folder and update its skeletons.
 
     Reads ``meshes/<stem>.ply`` (vertex quality = part id) and
@@ -726,6 +757,10 @@ def register_tracked_folder(out_dir, *, window: int = 2, percentile: float = 20.
     error, criteria, normal_scale, update, parts, keep_skeleton_joints, normal_smoothing
     objective_normal_smoothing, refinement_iterations, refinement_percentile
         As in :func:`register_parts_over_time`.
+    progress : bool or None
+        Progress over the frames read and the registered pairs
+        (:func:`meshlab_filters.progress.progress_bar`): ``None`` (default) a
+        bar on a terminal, log lines otherwise; ``False`` none.
 
     Returns
     -------
@@ -758,7 +793,7 @@ def register_tracked_folder(out_dir, *, window: int = 2, percentile: float = 20.
         log.info("%s: all %d frames already registered with these parameters; nothing to do", out, len(stems))
         return {"frames": len(stems), "written": 0, "skipped": len(stems), "seconds": 0.0}
     V, Fc, L = [], [], []
-    for s in stems:
+    for s in progress_bar(stems, desc="register: read", unit="frame", enabled=progress):
         data = adapter.load_mesh(mesh_dir / f"{s}.ply")
         if data.vertex_quality is None:
             raise InvalidMeshError(f"{mesh_dir / (s + '.ply')}: expected vertex quality = part id, found no quality")
@@ -770,7 +805,7 @@ def register_tracked_folder(out_dir, *, window: int = 2, percentile: float = 20.
                                    keep_skeleton_joints=keep_skeleton_joints, normal_smoothing=normal_smoothing,
                                    objective_normal_smoothing=objective_normal_smoothing,
                                    refinement_iterations=refinement_iterations,
-                                   refinement_percentile=refinement_percentile)
+                                   refinement_percentile=refinement_percentile, progress=progress)
     written = 0
     for f, (s, sk) in enumerate(zip(stems, skeletons)):
         if done[f] and not force:
@@ -794,4 +829,5 @@ def register_tracked_folder(out_dir, *, window: int = 2, percentile: float = 20.
                "rejected_links": len(reg.rejected_links),
                "unmeasured_part_frames": int(sum(len(u) for u in reg.unmeasured))}
     log.info("%s: registration written for %d of %d frames", out, written, len(stems))
+    _record_registration(out, record, parts, reg, stems, summary)
     return summary

@@ -8,11 +8,11 @@ from the skeleton, not from any axis convention: *up* is pelvis → neck,
 from __future__ import annotations
 
 import logging
+import time
 from pathlib import Path
 
 import numpy as np
 
-from ._atomic import atomic_path
 from .body_model import BONES, JOINT_INDEX, part_color_table
 from .skeleton import Skeleton
 from .validation import validate_mesh
@@ -91,52 +91,111 @@ def render_view(vertices, faces, colors, *, view: np.ndarray, size: int = 480, s
     ok = (px >= 0) & (px < W) & (py >= 0) & (py < H)
     px, py, z, col = px[ok], py[ok], pts[ok, 2], col[ok]
     img = np.full((H, W, 3), 255, np.uint8)
-    # 2x2 splats close the gaps between samples; painted far to near, the nearest stays
+    # 2x2 splats close the gaps between samples; each pixel takes its nearest sample (z-buffer)
     idx = np.concatenate([np.clip(py + dy, 0, H - 1) * W + np.clip(px + dx, 0, W - 1) for dx in (0, 1) for dy in (0, 1)])
     z4, col4 = np.tile(z, 4), np.tile(col, (4, 1))
-    order = np.argsort(z4, kind="stable")
     zbest = np.full(H * W, -np.inf)
     np.maximum.at(zbest, idx, z4)
-    front = z4[order] >= zbest[idx[order]]
-    img.reshape(-1, 3)[idx[order][front]] = col4[order][front].astype(np.uint8)
+    front = z4 >= zbest[idx]
+    img.reshape(-1, 3)[idx[front]] = col4[front].astype(np.uint8)
     return img, project
 
 
-def render_preview(path, vertices, faces, labels, skeleton: Skeleton, *, title: str = "", size: int = 480) -> None:
-    """Write a PNG with front and side views of the labelled mesh and the skeleton over it."""
+#: Colour of correctly labelled vertices in the error view of :func:`preview_figure`.
+RIGHT_COLOR = (215, 215, 215)
+#: Colour of wrongly labelled vertices in the error view (darker than every part colour).
+WRONG_COLOR = (20, 20, 20)
+
+
+def preview_figure(vertices, faces, labels, skeleton: Skeleton, *, title: str = "", size: int = 480, truth=None):
+    """A matplotlib figure with front and side views of the labelled mesh, its skeleton drawn over them.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+    faces : (m, 3) array_like of int
+    labels : (n,) array_like of int
+        Part id per vertex (0 = unassigned, grey).
+    skeleton : Skeleton
+        Drawn in black; it also sets the views (:func:`body_frame`).
+    title : str
+    size : int
+        Height of each view in pixels.
+    truth : (n,) array_like of int, optional
+        Ground-truth part ids of the same vertices: a third view shows the
+        wrongly labelled vertices in black (vertices whose true id is 0 are not
+        counted).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colors = part_color_table()[np.clip(np.asarray(labels, int), 0, 15)]
+    labels = np.clip(np.asarray(labels, int), 0, 15)
+    colors = part_color_table()[labels]
     frame = body_frame(skeleton)
     right, up, fwd = frame
-    views = {"front": np.stack([-right, up, fwd]), "side": np.stack([fwd, up, right])}
-    fig, axes = plt.subplots(1, 2, figsize=(8, 6))
-    for ax, (name, view) in zip(axes, views.items()):
-        img, project = render_view(vertices, faces, colors, view=view, size=size)
+    views = {"front": (np.stack([-right, up, fwd]), colors, True), "side": (np.stack([fwd, up, right]), colors, True)}
+    if truth is not None:
+        truth = np.asarray(truth, int)
+        if truth.shape != labels.shape:
+            raise ValueError(f"expected {labels.shape[0]} ground-truth labels (one per vertex), got {truth.shape[0]}")
+        wrong = (labels != truth) & (truth > 0)
+        err = np.where(wrong[:, None], np.array(WRONG_COLOR, np.uint8), np.array(RIGHT_COLOR, np.uint8))
+        share = wrong.sum() / max(int((truth > 0).sum()), 1)
+        views[f"wrong labels: {share:.1%}"] = (np.stack([-right, up, fwd]), err, False)
+    rendered = [render_view(vertices, faces, col, view=view, size=size) for view, col, _ in views.values()]
+    # one scale for every view: each panel as wide as its picture (all are ``size`` pixels high)
+    widths = [max(img.shape[1], 0.3 * size) for img, _ in rendered]
+    fig, axes = plt.subplots(1, len(views), figsize=(5.6 * sum(widths) / size * 1.15, 5.6),
+                             gridspec_kw={"width_ratios": widths, "wspace": 0.06})
+    for ax, (name, (view, col, bones)), (img, project) in zip(np.atleast_1d(axes), views.items(), rendered):
         ax.imshow(img)
-        j = project(skeleton.joints)
-        for _, a, b in BONES:
-            ia, ib = JOINT_INDEX[a], JOINT_INDEX[b]
-            ax.plot(j[[ia, ib], 0], j[[ia, ib], 1], "-", color="black", lw=1.5)
-        ax.plot(j[:, 0], j[:, 1], "o", color="black", ms=3)
-        ax.set_title(name)
+        if bones:
+            j = project(skeleton.joints)
+            for _, a, b in BONES:
+                ia, ib = JOINT_INDEX[a], JOINT_INDEX[b]
+                ax.plot(j[[ia, ib], 0], j[[ia, ib], 1], "-", color="black", lw=1.5)
+            ax.plot(j[:, 0], j[:, 1], "o", color="black", ms=3)
+        ax.set_title(name, fontsize=9)
         ax.axis("off")
     if title:
         fig.suptitle(title)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=90, bbox_inches="tight")
+    return fig
+
+
+def preview_png(vertices, faces, labels, skeleton: Skeleton, *, title: str = "", size: int = 480, truth=None,
+                dpi: int = 90) -> bytes:
+    """:func:`preview_figure` as PNG bytes."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    fig = preview_figure(vertices, faces, labels, skeleton, title=title, size=size, truth=truth)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
     plt.close(fig)
+    return buf.getvalue()
+
+
+def render_preview(path, vertices, faces, labels, skeleton: Skeleton, *, title: str = "", size: int = 480) -> None:
+    """Write a PNG with front and side views of the labelled mesh and the skeleton over it (atomically)."""
+    from ._atomic import atomic_write_bytes
+
+    atomic_write_bytes(path, preview_png(vertices, faces, labels, skeleton, title=title, size=size))
 
 
 def write_run_previews(out_dir) -> list:
     """A preview per frame of a tracked run into ``OUT/previews/<stem>.png``."""
     from . import adapter
     from .skeleton import read_skeleton
-    from .sequence import natural_key
+    from .sequence import natural_key, record_stage
 
+    t_start = time.perf_counter()
     out = Path(out_dir)
     written = []
     for mesh in sorted((out / "meshes").glob("*.ply"), key=lambda p: natural_key(p.name)):
@@ -149,4 +208,6 @@ def write_run_previews(out_dir) -> list:
         render_preview(dest, data.vertices, data.faces, labels, read_skeleton(sk), title=mesh.stem)
         written.append(dest)
     log.info("wrote %d previews in %s", len(written), out / "previews")
+    record_stage(out, "previews", parameters={}, seconds=time.perf_counter() - t_start,
+                 summary={"pictures": len(written)}, outputs=[out / "previews"])
     return written

@@ -5,7 +5,9 @@ natural order of file name (``f2.ply`` before ``f10.ply``). A run writes into
 an output folder laid out as in ``shared/contracts/README.md`` and never into
 the input folder. Every file is written atomically; ``report.json`` records
 each frame's status, timings and error, so a killed run resumes where it
-stopped and a frame that fails does not stop the others.
+stopped and a frame that fails does not stop the others. Stages run on a whole
+output folder afterwards (``register``, ``report``, the exports) add their own
+entry with :func:`record_stage`.
 """
 from __future__ import annotations
 
@@ -33,6 +35,9 @@ FRAME_EXTENSIONS = (".ply", ".obj", ".off", ".stl", ".vmi", ".ptx", ".gltf", ".g
 
 REPORT_NAME = "report.json"
 
+#: Output folders whose lock this process holds (resolved path -> the OutputFolder holding it).
+_HELD_LOCKS: dict = {}
+
 
 class SequenceError(MeshlabFiltersError):
     """A sequence or an output folder cannot be used as asked."""
@@ -48,20 +53,24 @@ def natural_key(name: str):
 
 
 def list_frames(folder) -> list[Path]:
-    """Mesh files of ``folder`` in natural order of name.
+    """Mesh files of ``folder`` in natural order of name, as absolute paths.
+
+    The paths do not depend on the working directory afterwards (a relative
+    ``folder`` is taken from the working directory of this call).
 
     Raises
     ------
     SequenceError
         The folder does not exist or holds no mesh file.
     """
-    folder = Path(folder)
+    given = Path(folder)
+    folder = given.absolute()
     if not folder.is_dir():
-        raise SequenceError(f"{folder}: not a folder of frames")
+        raise SequenceError(f"{given}: not a folder of frames")
     frames = [p for p in folder.iterdir()
               if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in FRAME_EXTENSIONS]
     if not frames:
-        raise SequenceError(f"{folder}: no mesh files found (looked for {', '.join(FRAME_EXTENSIONS[:6])}, ...)")
+        raise SequenceError(f"{given}: no mesh files found (looked for {', '.join(FRAME_EXTENSIONS[:6])}, ...)")
     return sorted(frames, key=lambda p: natural_key(p.name))
 
 
@@ -164,12 +173,15 @@ class OutputFolder:
         os.ftruncate(fd, 0)
         os.pwrite(fd, str(os.getpid()).encode(), 0)
         self._lock_fd = fd
+        _HELD_LOCKS[self.path] = self  # record_stage writes through this object while it holds the lock
 
     def release_lock(self) -> None:
         if self._lock_fd is not None:
             fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
             os.close(self._lock_fd)
             self._lock_fd = None
+            if _HELD_LOCKS.get(self.path) is self:
+                del _HELD_LOCKS[self.path]
 
     # -- report -----------------------------------------------------------
     def _load_report(self) -> dict:
@@ -199,6 +211,10 @@ class OutputFolder:
         frames = st["frames"].values()
         st["summary"] = {"frames": len(st["frames"]), "done": sum(f.get("status") == "done" for f in frames),
                          "failed": sum(f.get("status") == "failed" for f in frames)}
+        if any("converged" in f for f in frames):  # tracking: the frames whose recursion hit its budget
+            st["summary"]["not_converged"] = [s for s, f in st["frames"].items() if f.get("converged") is False]
+        st["seconds"] = round(sum(float(f.get("seconds") or 0.0) for f in frames), 4)
+        st["versions"] = self.report["versions"]
         atomic_write_text(self.path / REPORT_NAME, json.dumps(self.report, indent=1, sort_keys=False, default=str) + "\n")
 
     def frame_entry(self, stem: str) -> dict | None:
@@ -222,6 +238,112 @@ class OutputFolder:
         d = self.path / name
         d.mkdir(parents=True, exist_ok=True)
         return d
+
+
+def record_stage(out_dir, name: str, *, parameters: dict, seconds: float | None = None, timings: dict | None = None,
+                 frames: dict | None = None, summary: dict | None = None, outputs: Iterable = (),
+                 wait: float = 5.0) -> dict | None:
+    """Record a stage run on a whole output folder (``register``, ``report``, an export) in its ``report.json``.
+
+    The stage's entry ``report.json["stages"][name]`` is replaced; every other
+    key of the file is kept. The file is read, changed and written back
+    atomically under the folder's lock: the lock an open :class:`OutputFolder`
+    of this process holds (its in-memory report is updated, so its next save
+    keeps the entry), else the lock is taken for the write.
+
+    Parameters
+    ----------
+    out_dir : path
+        A run's output folder (must exist).
+    name : str
+        Stage name, e.g. ``"register"``, ``"report"``, ``"export-bvh"``.
+    parameters : dict
+        What the stage was asked to do (JSON-serialisable; other values are written as text).
+    seconds : float, optional
+        Wall time of the whole stage.
+    timings : dict of str to float, optional
+        Wall time of the stage's steps.
+    frames : dict, optional
+        Per-frame records (``stem -> dict``), e.g. the parts whose rotation was not measured.
+    summary : dict, optional
+        Counts and findings (e.g. ICP registrations that did not converge).
+    outputs : iterable of path, optional
+        Files or folders the stage wrote (written relative to ``out_dir`` when inside it).
+    wait : float
+        Seconds to wait for the lock when another process holds it.
+
+    Returns
+    -------
+    dict or None
+        The entry written; None when another run held the lock for longer than
+        ``wait`` (a warning says so; that run rewrites ``report.json`` itself).
+    """
+    path = Path(out_dir).resolve()
+    if not path.is_dir():
+        raise SequenceError(f"{out_dir}: no such output folder; expected the folder of a run to record stage {name!r} in")
+    entry = {"parameters": dict(parameters), "versions": versions(), "finished": _now()}
+    if seconds is not None:
+        entry["seconds"] = round(float(seconds), 4)
+    if timings:
+        entry["timings"] = {k: round(float(v), 4) for k, v in timings.items()}
+    if summary is not None:
+        entry["summary"] = dict(summary)
+    if frames is not None:
+        entry["frames"] = dict(frames)
+    outs = []
+    for o in outputs:
+        o = Path(o).resolve()
+        outs.append(str(o.relative_to(path)) if _inside(o, path) else str(o))
+    if outs:
+        entry["outputs"] = outs
+    entry = json.loads(json.dumps(entry, default=str))
+    held = _HELD_LOCKS.get(path)
+    try:
+        if held is not None:
+            held.report.setdefault("stages", {})[name] = entry
+            held.save_report()
+            return entry
+        return _write_stage_entry(path, name, entry, wait)
+    except OSError as exc:  # a read-only run folder: the stage's own outputs are written, only the record is not
+        log.warning("%s not updated (stage %r not recorded): %s", path / REPORT_NAME, name, exc.strerror or exc)
+        return None
+
+
+def _write_stage_entry(path: Path, name: str, entry: dict, wait: float) -> dict | None:
+    """Read-modify-write ``report.json`` under the folder's lock (see :func:`record_stage`)."""
+    fd = os.open(path / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        deadline = time.monotonic() + wait
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    other = os.pread(fd, 64, 0).decode(errors="replace").strip()
+                    log.warning("%s not updated: another run (pid %s) is using %s; stage %r is not recorded",
+                                REPORT_NAME, other or "?", path, name)
+                    return None
+                time.sleep(0.05)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        report = None
+        p = path / REPORT_NAME
+        if p.exists():
+            try:
+                report = json.loads(p.read_text(encoding="utf-8"))
+            except (OSError, json.JSONDecodeError):
+                log.warning("%s is unreadable; starting a new report", p)
+        if not isinstance(report, dict):
+            report = {"format": "meshlab-filters-report", "version": 1, "stages": {}}
+        if not isinstance(report.get("stages"), dict):
+            report["stages"] = {}
+        report["stages"][name] = entry
+        report["updated"] = entry["finished"]
+        atomic_write_text(p, json.dumps(report, indent=1, sort_keys=False, default=str) + "\n")
+    finally:
+        os.close(fd)  # closing the descriptor releases the lock
+    return entry
 
 
 @dataclass
@@ -279,12 +401,12 @@ def run_frames(frames: list[Path], output: OutputFolder, process: Callable, *, o
     error and the run goes on. ``outputs(stem)`` lists the files (relative to
     the output folder) a finished frame must have.
     """
-    from tqdm import tqdm
+    from .progress import progress_bar
 
     summary = RunSummary()
     t0 = time.perf_counter()
     frames = _drop_duplicate_stems(frames, output, summary)
-    bar = tqdm(frames, desc=desc, unit="frame", disable=(not progress) if progress is not None else None)
+    bar = progress_bar(frames, desc=desc, unit="frame", enabled=progress)
     for frame in bar:
         stem = frame.stem
         if not force and output.is_done(stem, outputs(stem)):
@@ -321,7 +443,7 @@ def run_frames_parallel(frames: list[Path], output: OutputFolder, process: Calla
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    from tqdm import tqdm
+    from .progress import progress_bar
 
     if workers <= 1:
         return run_frames(frames, output, process, outputs=outputs, force=force, desc=desc, progress=progress)
@@ -334,7 +456,7 @@ def run_frames_parallel(frames: list[Path], output: OutputFolder, process: Calla
             summary.skipped.append(frame.stem)
         else:
             todo.append(frame)
-    bar = tqdm(total=len(todo), desc=desc, unit="frame", disable=(not progress) if progress is not None else None)
+    bar = progress_bar(total=len(todo), desc=desc, unit="frame", enabled=progress)
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
         futures = {pool.submit(_timed, process, frame, frame.stem): frame for frame in todo}
         for fut in as_completed(futures):
