@@ -92,14 +92,15 @@ def test_bvh_parsed_by_an_independent_library_matches_the_tracked_joints(gt_run,
     mocap = bvh.Bvh(out.read_text())
     skels = [read_skeleton(p) for p in sorted((run / "skeletons").glob("*.json"), key=lambda p: natural_key(p.name))]
     assert mocap.nframes == len(skels) and mocap.frame_time == pytest.approx(0.1)
-    assert set(mocap.get_joints_names()) == {"pelvis", "chest", "neck", "l_shoulder", "l_elbow", "l_wrist", "r_shoulder",
+    # the 15 joints with children, and "head" (at the neck) so that the head top's End Site closes a joint of its own
+    assert set(mocap.get_joints_names()) == {"pelvis", "chest", "neck", "head", "l_shoulder", "l_elbow", "l_wrist", "r_shoulder",
                                              "r_elbow", "r_wrist", "l_hip", "l_knee", "l_ankle", "r_hip", "r_knee", "r_ankle"}
     height = skels[0].height()
     worst = 0.0
     for i, sk in enumerate(skels):
         pos = _bvh_fk(mocap, i)
         for j in mocap.get_joints_names():
-            worst = max(worst, np.linalg.norm(pos[j] - sk[j]) / height)
+            worst = max(worst, np.linalg.norm(pos[j] - sk[{"head": "neck"}.get(j, j)]) / height)  # "head" sits at the neck
         # end sites: the hand tips, toes and head top
         ends = np.array([e for j in mocap.get_joints_names() for e in pos[j + "/ends"]])
         for name in ("head_top", "l_hand_tip", "r_hand_tip", "l_toe", "r_toe"):
@@ -198,5 +199,6 @@ def test_report_page_loads_in_a_real_headless_browser_and_shows_every_figure(gt_
         finally:
             browser.close()
     assert not errors, errors
-    assert len(images) == 7
+    # every figure and segmentation picture written beside the page is shown in it
+    assert len(images) == len(list(out.glob("*.png"))) >= 7
     assert all(i["ok"] and i["w"] > 100 for i in images), images
