@@ -43,6 +43,22 @@ def unit_sphere(n: int):
     return u, f
 
 
+# Angles for tests of exact properties. ``arccos`` of a cosine near 1 turns one rounding error (1e-16)
+# into 1e-8 rad ~ 1e-6 degrees (arccos(1 - 2.2e-16) = 1.2e-6°), so ``arccos`` cannot check an angle
+# of zero below ~1e-5 degrees. These use atan2(sin, cos), accurate to round-off (~1e-14°) at every angle.
+def precise_angle_deg(a, b) -> float:
+    """Angle in degrees between two 3-vectors (any length), accurate near 0° and 180°."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    return float(np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b)), a @ b)))
+
+
+def precise_rotation_angle_deg(R) -> float:
+    """Angle in degrees of a 3×3 rotation matrix (e.g. ``R_a @ R_b.T``), accurate near 0° and 180°."""
+    R = np.asarray(R, np.float64)[:3, :3]
+    sin = 0.5 * np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return float(np.degrees(np.arctan2(sin, 0.5 * (np.trace(R) - 1.0))))
+
+
 @pytest.fixture(scope="session")
 def frames_dir(tmp_path_factory):
     """A read-only folder of 20 frames, named so that natural order matters (f2 before f10)."""

@@ -14,7 +14,7 @@ from meshlab_filters.register_parts_over_time import (REGISTRATION_KEY, Temporal
 from meshlab_filters.registration import apply_transform, make_transform, rotation_angle_degrees
 from meshlab_filters.skeleton import Skeleton, read_skeleton, write_skeleton
 
-from conftest import unit_sphere
+from conftest import precise_rotation_angle_deg, unit_sphere
 
 JOINTS = {
     "head_top": (0, 1.72, 0), "neck": (0, 1.50, 0), "chest": (0, 1.30, 0), "pelvis": (0, 0.95, 0),
@@ -82,7 +82,9 @@ def test_head_rotation_recovered(sequence):
     assert isinstance(reg, TemporalRegistration) and "t=1" in repr(reg)
     assert reg.parts == ["head"]
     actual, rel = errors_against(reg, R)
-    assert actual[0] == pytest.approx(0.0, abs=1e-9)
+    # frame 1 is the reference: its rotation is the identity up to round-off of the SVD fit (~1e-13 degrees
+    # with atan2; the arccos of errors_against resolves no better than ~1e-6 degrees)
+    assert precise_rotation_angle_deg(reg.rotations[0]["head"] @ R[0].T) < 1e-6
     assert rel.mean() < 1.0
     assert actual[-1] < 5.0
     # frame 1 markers: the two joints and the default virtual marker
@@ -181,7 +183,7 @@ def test_register_command(tmp_path, sequence, capsys):
     _write_folder(tmp_path, sequence, n=4)
     parser = argparse.ArgumentParser()
     register_command.add_arguments(parser)
-    args = parser.parse_args([str(tmp_path), "--window", "2", "--features", "20"])
+    args = parser.parse_args([str(tmp_path), "--window", "2", "--features", "20", "--json"])
     assert register_command.run(args) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["written"] == 4

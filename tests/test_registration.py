@@ -10,7 +10,7 @@ from meshlab_filters.errors import FilterParameterError, InvalidMeshError
 from meshlab_filters.registration import (ERRORS, ICPCriteria, RegistrationResult, apply_transform, make_transform,
                                           register_icp, rigid_fit, rotation_angle_degrees)
 
-from conftest import unit_sphere
+from conftest import precise_rotation_angle_deg, unit_sphere
 
 
 def head(n=1500, seed=None):
@@ -154,7 +154,9 @@ def test_max_correspondence_distance_excludes_outliers():
                        max_correspondence_distance=0.05)
     assert res.fitness == pytest.approx(1000 / 1100)
     assert res.n_correspondences == 1000
-    assert angle_error(res.transformation, np.eye(4)) < 1e-6
+    # the inliers are the target itself: the identity up to round-off (~1e-14 degrees with atan2, while
+    # arccos of the trace, as in angle_error, resolves no better than ~1e-6 degrees)
+    assert precise_rotation_angle_deg(res.rotation) < 1e-6
 
 
 def test_repr_is_readable():

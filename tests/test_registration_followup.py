@@ -10,7 +10,7 @@ from meshlab_filters.register_parts_over_time import (DEFAULT_REFINEMENT_ITERATI
 from meshlab_filters.registration import (ICPCriteria, apply_transform, make_transform, register_icp,
                                           register_twist, rotation_angle_degrees)
 
-from conftest import unit_sphere
+from conftest import precise_angle_deg, unit_sphere
 
 
 def bumpy(n, seed, scale=(0.09, 0.075, 0.11)):
@@ -162,9 +162,10 @@ def test_twist_only_parts_keep_the_tracked_bone_direction(sequence):
     for k in range(1, len(V)):
         T = reg.pair_results[("head", k - 1, k)].transformation
         a, b = (apply_transform(T, np.array([S[k - 1]["neck"], S[k - 1]["head_top"]])))
-        d = (b - a) / np.linalg.norm(b - a)
-        d_true = (S[k]["head_top"] - S[k]["neck"]) / np.linalg.norm(S[k]["head_top"] - S[k]["neck"])
-        assert np.degrees(np.arccos(np.clip(d @ d_true, -1, 1))) < 1e-6
+        # exact by construction (the twist turns about the tracked bone): round-off only, ~1e-14 degrees
+        # measured with atan2; a free ICP swings the bone by 0.03-0.2 degrees here. (arccos of the cosine
+        # was used before: it cannot tell 0 from 1.2e-6 degrees, one rounding error of the cosine.)
+        assert precise_angle_deg(b - a, S[k]["head_top"] - S[k]["neck"]) < 1e-5
     acc, step = errors_against(reg, R)
     assert acc.max() < 3.0 and step.max() < 2.0
 
