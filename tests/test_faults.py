@@ -55,6 +55,27 @@ def _kill_at_random(cmd, delays, rng, progress):
     return seen
 
 
+def _kill_after_progress(cmd, targets, rng, progress):
+    """Start ``cmd`` once per target and SIGKILL it at a random moment (0-0.3 s) after ``progress()`` reached
+    the target; return ``progress()`` after each kill.
+
+    Waiting for the run's own progress, not for a fraction of a timed run, puts the kills mid-run on a
+    machine of any speed and load (the timing run and the killed runs may run at different speeds).
+    """
+    seen = []
+    for target in targets:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 600  # a guard against a hang only
+        while proc.poll() is None and progress() < target and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(rng.uniform(0.0, 0.3))
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        seen.append(progress())
+    return seen
+
+
 def _done(out: Path, stage: str, key: str = "frames"):
     def count():
         try:
@@ -70,18 +91,17 @@ def test_sigkill_during_track_and_register_then_resume_is_identical(sequence, tm
     frames = str(sequence / "frames")
     ref = tmp_path / "ref"
     assert main(["track", frames, "--out", str(ref), "--skeleton", init]) == 0
+    shutil.copytree(ref, tmp_path / "timing", ignore=shutil.ignore_patterns(".lock"))  # to time a register run on
     assert main(["register", str(ref), "--window", "2", "--features", "20"]) == 0
 
     out = tmp_path / "killed"
     rng = random.Random(1234)
-    t0 = time.perf_counter()
-    subprocess.run(_cmd("track", frames, "--out", str(tmp_path / "timing"), "--skeleton", init), check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    full = time.perf_counter() - t0
-    seen = _kill_at_random(_cmd("track", frames, "--out", str(out), "--skeleton", init),
-                           [full * f for f in (0.45, 0.3, 0.3, 0.3)], rng, _done(out, "track"))
+    seen = _kill_after_progress(_cmd("track", frames, "--out", str(out), "--skeleton", init), (1, 3, 5), rng,
+                                _done(out, "track"))
     assert any(0 < n < 8 for n in seen), f"no kill landed mid-run: {seen}"
     assert main(["track", frames, "--out", str(out), "--skeleton", init]) == 0
+    # register records no progress per frame: its kills are timed (randomised fractions of a full run);
+    # nothing below depends on where they land
     t0 = time.perf_counter()
     subprocess.run(_cmd("register", str(tmp_path / "timing"), "--window", "2"), check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -146,13 +166,18 @@ def test_a_second_run_on_the_same_folder_is_refused_while_the_first_runs(sequenc
     first = subprocess.Popen(_cmd("track", frames, "--out", str(out), "--skeleton", init),
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.time() + 60
-        while time.time() < deadline and not (out / "report.json").exists():
-            time.sleep(0.05)
+        deadline = time.monotonic() + 600  # a guard against a hang only
+        while first.poll() is None and not (out / "report.json").exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        # report.json is written under the lock: pause the first run there, so that it still holds the lock
+        # when the second starts on a machine of any speed (unpaused, a fast one could finish first)
+        first.send_signal(signal.SIGSTOP)
+        assert first.poll() is None, "the first run ended before the second could start"
         second = subprocess.run(_cmd("track", frames, "--out", str(out), "--skeleton", init),
                                 capture_output=True, text=True)
     finally:
-        first.wait(timeout=120)
+        first.send_signal(signal.SIGCONT)
+        first.wait(timeout=600)
     assert first.returncode == 0
     assert second.returncode == 2 and "another run is using" in second.stderr and "Traceback" not in second.stderr
     ref = tmp_path / "ref"

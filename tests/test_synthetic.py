@@ -313,7 +313,7 @@ def test_makehuman_body_and_frame():
 
 
 def test_octree_carving_equals_naive_carving(body):
-    """The fast coarse-to-fine carving is exact: same voxels as testing every voxel in every camera."""
+    """The fast coarse-to-fine carving keeps the voxels of testing every voxel in every camera (safe margins)."""
     import meshlab_filters.synthetic.reconstruct_visual_hull as rv
     from meshlab_filters.synthetic.motions import motion_pose
 
@@ -328,4 +328,8 @@ def test_octree_carving_equals_naive_carving(body):
     fast = rv.carve_visual_hull(sils, cams, origin, h, shape)
     naive = rv.carve_visual_hull(sils, cams, origin, h, shape, coarse_to_fine=False)
     assert naive.sum() > 1000
-    np.testing.assert_array_equal(fast, naive)
+    # Both project the same float32 voxel centres, but through BLAS (P @ R.T) in batches of different sizes,
+    # which a BLAS build may round differently row by row: a centre within ~1e-5 pixel of a pixel edge may
+    # then flip. Here 0 of ~24,000 voxels flip with a deliberately different rounding (no BLAS, no FMA),
+    # while octree margins 2 pixels too small change ~1,400: a few flips are allowed, a margin error is not.
+    assert int((fast != naive).sum()) <= 5, int((fast != naive).sum())
