@@ -13,10 +13,17 @@ setup(
     license="GPL-3.0-or-later",
     python_requires=">=3.11",
     # the presets live in the top-level mlx_presets/ folder and are installed
-    # as the package ``meshlab_filters.presets`` (found with importlib.resources)
-    packages=find_packages(include=["meshlab_filters", "meshlab_filters.*"]) + ["meshlab_filters.presets"],
-    package_dir={"meshlab_filters.presets": "mlx_presets"},
-    package_data={"meshlab_filters.presets": ["*.mlx"]},
+    # as the package ``meshlab_filters.presets`` (found with importlib.resources);
+    # the MeshLab plugin's C++ sources (meshlab_plugin/) likewise as
+    # ``meshlab_filters.meshlab_plugin_sources``, so that ``meshlab-filters
+    # meshlab-plugin install`` works after ``pip install .``
+    packages=find_packages(include=["meshlab_filters", "meshlab_filters.*"])
+    + ["meshlab_filters.presets", "meshlab_filters.meshlab_plugin_sources"],
+    package_dir={"meshlab_filters.presets": "mlx_presets", "meshlab_filters.meshlab_plugin_sources": "meshlab_plugin"},
+    package_data={"meshlab_filters.presets": ["*.mlx"],
+                  "meshlab_filters.meshlab_plugin_sources": ["CMakeLists.txt", "*.h", "*.cpp", "*.md", "*.sh"],
+                  # short trimmed CMU motion-capture clips (origin and terms in data/README.md)
+                  "meshlab_filters.synthetic": ["data/*.bvh", "data/README.md"]},
     install_requires=[
         "pymeshlab==2025.7.post1",
         "numpy>=1.24",

@@ -28,3 +28,7 @@ class FilterParameterError(MeshlabFiltersError, ValueError):
 
 class SkeletonInitialisationError(MeshlabFiltersError, RuntimeError):
     """Automatic skeleton initialisation refused a frame (the reason is given)."""
+
+
+class InvalidMotionError(MeshlabFiltersError, ValueError):
+    """A motion-capture file (BVH), its joint mapping or the window asked of it is not usable."""

@@ -2,7 +2,9 @@
 
 Demo data, test fixtures and benchmark set: a rigged body (procedural, or the
 MakeHuman base mesh with the ``[makehuman]`` extra) is posed by a named
-motion, reconstructed like a multi-view studio (visual hull of K camera
+motion or by real motion capture (a BVH file, :mod:`.retarget_bvh`; two
+short CMU clips ship with the package, :func:`shipped_clip`),
+reconstructed like a multi-view studio (visual hull of K camera
 silhouettes, marching cubes, smoothing, decimation, noise) and written with
 per-vertex part labels, joints, part rotations and markers.
 
@@ -13,11 +15,12 @@ which writes PLY files through :mod:`meshlab_filters.adapter`.
 """
 from __future__ import annotations
 
-from .generate_sequence import (BODIES, PHANTOM_DISTANCE, SyntheticFrame, frame_stem, generate_frame,  # noqa: F401
-                                generate_sequence, get_body, up_rotation)
+from .generate_sequence import (BODIES, BVH_MOTION, PHANTOM_DISTANCE, SyntheticFrame, frame_stem,  # noqa: F401
+                                generate_frame, generate_sequence, get_body, up_rotation)
 from .motions import MOTIONS, motion_pose, pose_from_angles  # noqa: F401
 from .pose_and_skin import Pose, RiggedBody, forward_kinematics, skin_vertices  # noqa: F401
+from .read_bvh import BvhClip, read_bvh, shipped_clip  # noqa: F401
 
 __all__ = ["generate_frame", "generate_sequence", "SyntheticFrame", "MOTIONS", "BODIES", "PHANTOM_DISTANCE",
            "get_body", "frame_stem", "up_rotation", "motion_pose", "pose_from_angles", "Pose", "RiggedBody",
-           "forward_kinematics", "skin_vertices"]
+           "forward_kinematics", "skin_vertices", "BVH_MOTION", "BvhClip", "read_bvh", "shipped_clip"]

@@ -56,6 +56,8 @@ PHANTOM_DISTANCE = 0.02
 #: Standard deviation of the per-vertex colour noise (RGB in [0, 1]).
 COLOR_NOISE = 0.03
 BODIES = ("procedural", "makehuman")
+#: The motion name that takes a BVH motion-capture file (``bvh=``) instead of a preset.
+BVH_MOTION = "bvh"
 UP_AXES = ("x", "y", "z")
 #: Marching cubes gives about this many vertices per (surface area / voxel²).
 _MC_VERTICES_PER_CELL = 1.15
@@ -164,9 +166,16 @@ class SyntheticFrame:
                 f"phantom {100 * self.phantom_fraction:.1f}%, height {self.height:.4g}>")
 
 
-def _check_options(motion, frames, body, vertices, cameras, noise, scale, up, fps):
-    if motion not in MOTIONS:
-        raise ValueError(f"unknown motion {motion!r}; expected one of {', '.join(MOTIONS)}")
+def _check_options(motion, frames, body, vertices, cameras, noise, scale, up, fps, bvh=None, start=0.0,
+                   bvh_mapping=None):
+    if motion not in MOTIONS and motion != BVH_MOTION:
+        raise ValueError(f"unknown motion {motion!r}; expected one of {', '.join(MOTIONS + (BVH_MOTION,))}")
+    if motion == BVH_MOTION and bvh is None:
+        raise ValueError("expected a BVH file with motion 'bvh' (--bvh FILE), found none")
+    if motion != BVH_MOTION and (bvh is not None or bvh_mapping is not None or float(start) != 0.0):
+        raise ValueError(f"expected --bvh, --bvh-mapping and --start only with --motion bvh, found motion {motion!r}")
+    if not (np.isfinite(float(start)) and float(start) >= 0):
+        raise ValueError(f"expected --start >= 0 seconds, got {start}")
     if body not in BODIES:
         raise ValueError(f"unknown body {body!r}; expected one of {', '.join(BODIES)}")
     if int(frames) < 1:
@@ -187,7 +196,8 @@ def _check_options(motion, frames, body, vertices, cameras, noise, scale, up, fp
 
 def generate_frame(index: int = 1, *, motion: str = "turn360", frames: int = 40, body: str = "procedural",
                    vertices: int = 30000, cameras: int = 12, noise: float = 0.0, scale: float = 1.0,
-                   up: str = "y", seed: int = 7, fps: float = 10.0) -> SyntheticFrame:
+                   up: str = "y", seed: int = 7, fps: float = 10.0, bvh=None, start: float = 0.0,
+                   bvh_mapping=None) -> SyntheticFrame:
     """Make frame ``index`` (1-based) of a synthetic sequence in memory.
 
     Parameters
@@ -195,7 +205,8 @@ def generate_frame(index: int = 1, *, motion: str = "turn360", frames: int = 40,
     index : int
         Frame number, 1 ... ``frames``.
     motion : str
-        Motion preset, one of ``arm_swing, walk, run, turn360, touch, dance``.
+        Motion preset, one of ``arm_swing, walk, run, turn360, touch, dance``, or
+        ``bvh`` to follow the motion-capture file ``bvh``.
     frames : int
         Sequence length (``turn360`` turns once over it; ``touch`` is timed over it).
     body : str
@@ -215,12 +226,20 @@ def generate_frame(index: int = 1, *, motion: str = "turn360", frames: int = 40,
         Seeds the colour and geometry noise and the ``dance`` motion.
     fps : float
         Frame rate the motions are timed with.
+    bvh : str or Path, optional
+        BVH file driving the body when ``motion="bvh"`` (see
+        :mod:`~meshlab_filters.synthetic.retarget_bvh`): frame ``k`` shows the clip at
+        ``start + (k - 1) / fps`` seconds.
+    start : float
+        Clip time (seconds after its first captured frame) of frame 1.
+    bvh_mapping : str or Path, optional
+        JSON file mapping our joints to the clip's joint names (default: recognised from the names).
 
     Returns
     -------
     SyntheticFrame
     """
-    _check_options(motion, frames, body, vertices, cameras, noise, scale, up, fps)
+    _check_options(motion, frames, body, vertices, cameras, noise, scale, up, fps, bvh, start, bvh_mapping)
     index = int(index)
     if not 1 <= index <= int(frames):
         raise ValueError(f"expected 1 <= index <= frames ({frames}), got {index}")
@@ -230,11 +249,19 @@ def generate_frame(index: int = 1, *, motion: str = "turn360", frames: int = 40,
     t0 = time.perf_counter()
     rig = get_body(body)
     H = rig.height
-    corr = rig.info.get("rest_corrections")
-    pose = apply_rest_corrections(motion_pose(motion, index, frames=frames, fps=fps, seed=seed, height=H), corr)
-    R, t = forward_kinematics(rig.joints, pose)
-    R1, _ = forward_kinematics(rig.joints, apply_rest_corrections(
-        motion_pose(motion, 1, frames=frames, fps=fps, seed=seed, height=H), corr))
+    if motion == BVH_MOTION:
+        from .retarget_bvh import bvh_window
+
+        # the body's own rest pose is mapped onto the clip's: no rest corrections
+        window = bvh_window(bvh, body=body, start=start, fps=fps, frames=frames, mapping=bvh_mapping)
+        R, t = forward_kinematics(rig.joints, window.poses[index - 1])
+        R1, _ = forward_kinematics(rig.joints, window.poses[0])
+    else:
+        corr = rig.info.get("rest_corrections")
+        pose = apply_rest_corrections(motion_pose(motion, index, frames=frames, fps=fps, seed=seed, height=H), corr)
+        R, t = forward_kinematics(rig.joints, pose)
+        R1, _ = forward_kinematics(rig.joints, apply_rest_corrections(
+            motion_pose(motion, 1, frames=frames, fps=fps, seed=seed, height=H), corr))
     skin = skin_vertices(rig.vertices, rig.weights, R, t)
     joints = pose_joints(rig.joints, R, t)
     markers = pose_points(rig.markers, np.arange(N_PARTS), R, t)
@@ -267,6 +294,8 @@ def generate_frame(index: int = 1, *, motion: str = "turn360", frames: int = 40,
                     rotations=rotations)
     params = dict(motion=motion, frames=int(frames), body=body, vertices=int(vertices), cameras=int(cameras),
                   noise=float(noise), scale=s, up=up, seed=int(seed), fps=float(fps))
+    if motion == BVH_MOTION:
+        params.update(bvh=str(bvh), start=float(start), bvh_mapping=None if bvh_mapping is None else str(bvh_mapping))
     return SyntheticFrame(index, out(V), F, colors, labels, skel, genus, n_comp, dist * s, out(skin), rig.faces,
                           rig.labels, H * s, timings, params)
 
@@ -275,14 +304,21 @@ def _area(V, F) -> float:
     return float(np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum() / 2)
 
 
-def _meta_params(motion, frames, body, vertices, cameras, noise, scale, up, seed, fps) -> dict:
-    return dict(motion=motion, frames=int(frames), body=body, vertices=int(vertices), cameras=int(cameras),
-                noise=float(noise), scale=float(scale), up=up, seed=int(seed), fps=float(fps))
+def _meta_params(motion, frames, body, vertices, cameras, noise, scale, up, seed, fps, bvh=None, start=0.0,
+                 bvh_mapping=None) -> dict:
+    out = dict(motion=motion, frames=int(frames), body=body, vertices=int(vertices), cameras=int(cameras),
+               noise=float(noise), scale=float(scale), up=up, seed=int(seed), fps=float(fps))
+    if motion == BVH_MOTION:   # the clip's identity (content hash) and window, not its path
+        from .retarget_bvh import bvh_identity
+
+        out.update(bvh_identity(bvh, bvh_mapping), start=float(start))
+    return out
 
 
 def generate_sequence(out_dir, *, motion: str = "turn360", frames: int = 40, body: str = "procedural",
                       vertices: int = 30000, cameras: int = 12, noise: float = 0.0, scale: float = 1.0,
-                      up: str = "y", seed: int = 7, fps: float = 10.0, progress: bool = True) -> Path:
+                      up: str = "y", seed: int = 7, fps: float = 10.0, progress: bool | None = True, bvh=None,
+                      start: float = 0.0, bvh_mapping=None) -> Path:
     """Write a synthetic TVM sequence with its ground truth to ``out_dir``.
 
     Layout::
@@ -294,13 +330,19 @@ def generate_sequence(out_dir, *, motion: str = "turn360", frames: int = 40, bod
 
     Every file is written atomically.  Re-running with the same arguments over
     an existing folder only makes the frames that are missing; a folder made
-    with different arguments is refused.
+    with different arguments is refused.  With ``motion="bvh"`` the clip is
+    read, mapped and retargeted (and every error in it or in the window
+    reported) before anything is written; ``gt/meta.json`` then also records
+    the file, its SHA-256, the window and the joint mapping (``"bvh"``), and
+    the parameters that must match on a re-run include the file's SHA-256,
+    the mapping and ``start``.
 
     Parameters
     ----------
     out_dir : str or Path
-    progress : bool
-        Show a progress bar (tqdm) on stderr.
+    progress : bool or None
+        Show progress (:func:`meshlab_filters.progress.progress_bar`): a bar on
+        stderr when it is a terminal, else a log line per frame; ``False``: none.
     (other parameters as :func:`generate_frame`)
 
     Returns
@@ -313,9 +355,14 @@ def generate_sequence(out_dir, *, motion: str = "turn360", frames: int = 40, bod
     from ..mesh_data import MeshData
     from ..skeleton import write_skeleton
 
-    _check_options(motion, frames, body, vertices, cameras, noise, scale, up, fps)
+    _check_options(motion, frames, body, vertices, cameras, noise, scale, up, fps, bvh, start, bvh_mapping)
     out = Path(out_dir)
-    params = _meta_params(motion, frames, body, vertices, cameras, noise, scale, up, seed, fps)
+    params = _meta_params(motion, frames, body, vertices, cameras, noise, scale, up, seed, fps, bvh, start, bvh_mapping)
+    window = None
+    if motion == BVH_MOTION:   # read, map and retarget first: a bad file or window writes nothing
+        from .retarget_bvh import bvh_window
+
+        window = bvh_window(bvh, body=body, start=start, fps=fps, frames=frames, mapping=bvh_mapping)
     meta_path = out / "gt" / "meta.json"
     records: dict = {}
     if meta_path.exists():
@@ -349,14 +396,13 @@ def generate_sequence(out_dir, *, motion: str = "turn360", frames: int = 40, bod
                                                                              if isinstance(v, (int, float, str))}},
         "frames": [],
     }
-    it = range(1, int(frames) + 1)
-    if progress:
-        try:
-            from tqdm import tqdm
+    if window is not None:
+        meta["bvh"] = {**window.record, "file": str(Path(bvh).resolve()),
+                       "times": [round(float(x), 6) for x in window.times]}
+    from ..progress import progress_bar
 
-            it = tqdm(it, desc=f"synth {motion}/{body}", unit="frame")
-        except ImportError:  # optional
-            pass
+    it = progress_bar(range(1, int(frames) + 1), desc=f"synth {motion}/{body}", unit="frame",
+                      enabled=False if progress is False else None)
     for i in it:
         stem = frame_stem(i)
         paths = (out / "frames" / f"{stem}.ply", out / "gt" / "labels" / f"{stem}.npy",
@@ -364,7 +410,8 @@ def generate_sequence(out_dir, *, motion: str = "turn360", frames: int = 40, bod
         if stem in records and all(p.exists() for p in paths):
             continue
         fr = generate_frame(i, motion=motion, frames=frames, body=body, vertices=vertices, cameras=cameras,
-                            noise=noise, scale=scale, up=up, seed=seed, fps=fps)
+                            noise=noise, scale=scale, up=up, seed=seed, fps=fps,
+                            **({"bvh": bvh, "start": start, "bvh_mapping": bvh_mapping} if window is not None else {}))
         adapter.save_mesh(paths[0], MeshData(fr.vertices, fr.faces, vertex_colors=fr.vertex_colors, name=stem))
         atomic_save_npy(paths[1], fr.labels.astype(np.int64))
         write_skeleton(paths[2], fr.skeleton)

@@ -17,6 +17,9 @@ Presets
                together, so that limbs merge in the visual hull.
 ``dance``      seeded smooth random motion within joint limits.
 
+Real captured motion is not a preset here: ``motion="bvh"`` with a BVH file
+is retargeted onto the body by :mod:`meshlab_filters.synthetic.retarget_bvh`.
+
 References
 ----------
 .. [1] N. S. Lee, "Structural and Temporal Analysis for Time-Varying-Meshes",
