@@ -3,11 +3,14 @@
 Usage::
 
     python benchmarks/bench_segmentation.py accuracy --data DIR [--motions all] [--bodies procedural]
+        [--real-motion ../shared/mocap]
     python benchmarks/bench_segmentation.py ablation --data DIR [--motions touch,walk,dance] [--frames 20]
     python benchmarks/bench_segmentation.py speed --data DIR [--motion turn360] [--reference-code DIR]
 
 ``DIR/<motion>_<body>/`` holds a synthetic sequence (``frames/``, ``gt/``); a
 missing one is generated (40 frames, 100 for ``dance``, 30,000 vertices).
+``--real-motion`` adds the CMU motion-capture sequences of ``bench_real_motion.py``
+(``DIR/real_<name>_<body>/``, issue 16), rows in the same table.
 Tables are printed as markdown (copied into ``docs/benchmarks/segmentation.md``).
 
 Scores (issue 5): *core accuracy* on vertices farther than 2% of body height
@@ -28,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from meshlab_filters.body_model import PART_IDS
+from meshlab_filters.body_model import JOINT_NAMES, PART_IDS
 from meshlab_filters.evaluate_segmentation import area_ratio_variation, joint_error, score_segmentation
 from meshlab_filters.segment_by_skeleton import ColorModel, mesh_topology, nearest_bone_labels, segment_by_skeleton
 from meshlab_filters.skeleton import read_skeleton
@@ -60,7 +63,9 @@ def load_sequence(d: Path, limit: int | None = None, step: int = 1):
                    s=read_skeleton(d / "gt" / "skeletons" / f"{p.stem}.json"))
 
 
-def track_and_score(frames, *, init: str = "gt", **tracker_options) -> list[dict]:
+def track_and_score(frames, *, init: str = "gt", keep: bool = False, **tracker_options) -> list[dict]:
+    """Track ``frames`` (dicts of :func:`load_sequence`) and score every frame; ``keep``: also return the
+    tracked labels and skeleton of each frame (``labels``, ``skeleton``)."""
     tracker = SequenceTracker(**tracker_options)
     rows = []
     for k, fr in enumerate(frames):
@@ -89,7 +94,10 @@ def track_and_score(frames, *, init: str = "gt", **tracker_options) -> list[dict
                          jmean=je.mean, jmax=je.max, head=r.segmentation.area_ratios["head"], lost=lost,
                          seconds=dt, n=len(fr["v"]), gt_head=gt_head,
                          gt_head_total=float(w[fr["l"] == PART_IDS["head"]].sum() / w.sum()),
-                         head_scored=float(w[head & scored].sum() / w[scored].sum())))
+                         head_scored=float(w[head & scored].sum() / w[scored].sum()),
+                         worst_joint=JOINT_NAMES[int(np.argmax(je.per_joint))]))
+        if keep:
+            rows[-1].update(labels=r.segmentation.labels, skeleton=r.skeleton)
     return rows
 
 
@@ -112,32 +120,40 @@ def _pct(x):
 
 
 def cmd_accuracy(args) -> None:
-    motions = MOTIONS if args.motions == "all" else tuple(args.motions.split(","))
+    motions = MOTIONS if args.motions == "all" else () if args.motions == "none" else tuple(args.motions.split(","))
+    jobs = [(body, motion, None) for body in args.bodies.split(",") for motion in motions]
+    if args.real_motion:   # real captured motion (issue 16): the sequences of bench_real_motion.py
+        from bench_real_motion import SEQUENCES
+        from bench_real_motion import sequence_dir as real_dir
+
+        jobs += [(seq[4] + (" (z up, mm)" if seq[6] == "z" else ""), f"real: {seq[0]} ({seq[1]} from {seq[2]:g} s)",
+                  real_dir(Path(args.data), seq, Path(args.real_motion), 30000)) for seq in SEQUENCES]
     print("| body | motion | frames (fused) | core, limbs apart % | core, fused % | strict % | oracle core / strict % "
           "| joint err mean % | worst frame % | worst joint % | frames with a part lost | head area CV % (ground truth's) "
           "| head CV on the non-phantom surface % (ground truth's) | s/frame |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for body in args.bodies.split(","):
-        for motion in motions:
+    for body, motion, d in jobs:
+        if d is None:
             d = sequence_dir(Path(args.data), motion, body)
-            frames = list(load_sequence(d))
-            rows = track_and_score(frames, init=args.init, predictor=args.predictor)
-            orc = oracle_scores(frames)
-            apart = [r["core"] for r in rows if not r["fused"]]
-            fused = [r["core"] for r in rows if r["fused"]]
-            print(f"| {body} | {motion} | {len(rows)} ({len(fused)}) | {_pct(_mean(apart))} | {_pct(_mean(fused))} | "
-                  f"{_pct(_mean(r['strict'] for r in rows))} | {_pct(_mean(o['core'] for o in orc))} / "
-                  f"{_pct(_mean(o['strict'] for o in orc))} | {_pct(_mean(r['jmean'] for r in rows))} | "
-                  f"{_pct(max(r['jmean'] for r in rows))} | {_pct(max(r['jmax'] for r in rows))} | "
-                  f"{sum(bool(r['lost']) for r in rows)} | {100 * area_ratio_variation([r['head'] for r in rows]):.2f} "
-                  f"({100 * area_ratio_variation([r['gt_head_total'] for r in rows]):.2f}) | "
-                  f"{100 * area_ratio_variation([r['head_scored'] for r in rows]):.2f} "
-                  f"({100 * area_ratio_variation([r['gt_head'] for r in rows]):.2f}) | "
-                  f"{statistics.median(r['seconds'] for r in rows):.2f} |", flush=True)
-            if args.verbose:
-                for r in rows:
-                    print(f"<!-- {r['stem']} core {r['core']:.4f} strict {r['strict']:.4f} fused {r['fused']} "
-                          f"jmean {r['jmean']:.4f} jmax {r['jmax']:.4f} head {r['head']:.4f} lost {r['lost']} -->")
+        frames = list(load_sequence(d))
+        rows = track_and_score(frames, init=args.init, predictor=args.predictor)
+        orc = oracle_scores(frames)
+        apart = [r["core"] for r in rows if not r["fused"]]
+        fused = [r["core"] for r in rows if r["fused"]]
+        print(f"| {body} | {motion} | {len(rows)} ({len(fused)}) | {_pct(_mean(apart))} | {_pct(_mean(fused))} | "
+              f"{_pct(_mean(r['strict'] for r in rows))} | {_pct(_mean(o['core'] for o in orc))} / "
+              f"{_pct(_mean(o['strict'] for o in orc))} | {_pct(_mean(r['jmean'] for r in rows))} | "
+              f"{_pct(max(r['jmean'] for r in rows))} | {_pct(max(r['jmax'] for r in rows))} | "
+              f"{sum(bool(r['lost']) for r in rows)} | {100 * area_ratio_variation([r['head'] for r in rows]):.2f} "
+              f"({100 * area_ratio_variation([r['gt_head_total'] for r in rows]):.2f}) | "
+              f"{100 * area_ratio_variation([r['head_scored'] for r in rows]):.2f} "
+              f"({100 * area_ratio_variation([r['gt_head'] for r in rows]):.2f}) | "
+              f"{statistics.median(r['seconds'] for r in rows):.2f} |", flush=True)
+        if args.verbose:
+            for r in rows:
+                print(f"<!-- {r['stem']} core {r['core']:.4f} strict {r['strict']:.4f} fused {r['fused']} "
+                      f"jmean {r['jmean']:.4f} jmax {r['jmax']:.4f} head {r['head']:.4f} lost {r['lost']} "
+                      f"worst joint {r['worst_joint']} -->")
 
 
 SEGMENTATION_STEPS = (
@@ -344,7 +360,10 @@ def main(argv=None) -> int:
         p.add_argument("--data", required=True, help="folder of <motion>_<body> sequences (made when missing)")
         p.add_argument("--predictor", default="bezier")
     a = sub.choices["accuracy"]
-    a.add_argument("--motions", default="all")
+    a.add_argument("--motions", default="all", help="presets, comma-separated; 'all' or 'none'")
+    a.add_argument("--real-motion", default=None, metavar="MOCAP_DIR",
+                   help="also the real-motion sequences of bench_real_motion.py, from the CMU clips in MOCAP_DIR "
+                        "(../shared/mocap); per-frame MPJPE, worst joints and pictures: bench_real_motion.py")
     a.add_argument("--bodies", default="procedural")
     a.add_argument("--init", choices=("gt", "auto"), default="gt")
     a.add_argument("--verbose", action="store_true")
