@@ -1,12 +1,13 @@
 """``meshlab-filters meshlab-plugin build|install|status``: the MeshLab bridge plugin (issue 9).
 
-The plugin (C++, ``meshlab_plugin/`` in the source tree) is one generic
+The plugin (C++, ``meshlab_plugin/`` in the source tree, installed with the
+package as ``meshlab_filters.meshlab_plugin_sources``) is one generic
 MeshLab filter plugin that embeds CPython and exposes every filter of the
 registry in MeshLab's Filters menu and to ``meshlabserver`` scripts. This
-module finds its prerequisites (a C++ compiler, CMake, Qt 5 development files,
-MeshLab's headers and ``libmeshlab-common.so``, the Python headers), builds it
-with CMake and copies it into the plugin folder of the MeshLab that will load
-it. Targets:
+module finds its sources (:func:`plugin_source_dir`) and its prerequisites (a
+C++ compiler, CMake, Qt 5 development files, MeshLab's headers and
+``libmeshlab-common.so``, the Python headers), builds it with CMake and copies
+it into the plugin folder of the MeshLab that will load it. Targets:
 
 * ``meshlab`` (default): Debian 12's MeshLab 2020.09, GUI and ``meshlabserver``
   (headers from ``apt-get source meshlab``, its ``libmeshlab-common.so``);
@@ -46,13 +47,39 @@ class PrerequisiteError(RuntimeError):
     """Something the build needs is missing; the message says what and how to get it."""
 
 
+PLUGIN_SOURCES_PACKAGE = "meshlab_filters.meshlab_plugin_sources"
+
+
 def plugin_source_dir() -> Path:
-    """``meshlab_plugin/`` beside the package (source checkout or editable install)."""
-    here = Path(__file__).resolve().parent.parent / "meshlab_plugin"
-    if not (here / "CMakeLists.txt").is_file():
-        raise PrerequisiteError(f"the plugin's C++ sources are not at {here} (expected a source checkout of "
-                                "meshlab_filters, installed with pip install -e)")
-    return here
+    """The folder of the plugin's C++ sources and ``CMakeLists.txt``.
+
+    The installed package data ``meshlab_filters.meshlab_plugin_sources``
+    (``pip install .`` or a wheel; found with ``importlib.resources``), else
+    ``meshlab_plugin/`` beside the package (a source checkout on ``sys.path``,
+    or an editable install made before the sources became package data).
+
+    Raises
+    ------
+    PrerequisiteError
+        Neither holds a ``CMakeLists.txt`` (a broken installation).
+    """
+    from importlib import resources
+
+    looked = []
+    try:
+        root = resources.files(PLUGIN_SOURCES_PACKAGE)
+    except ModuleNotFoundError:
+        pass
+    else:
+        if isinstance(root, Path):  # a folder on disk (not a zip): CMake can read it
+            looked.append(root)
+    looked.append(Path(__file__).resolve().parent.parent / "meshlab_plugin")
+    for folder in looked:
+        if (folder / "CMakeLists.txt").is_file():
+            return folder
+    raise PrerequisiteError(f"the plugin's C++ sources were not found: expected CMakeLists.txt in the installed "
+                            f"package data {PLUGIN_SOURCES_PACKAGE} or in {looked[-1]}, found neither "
+                            "(reinstall meshlab_filters with pip install .)")
 
 
 def _which(tool: str, hint: str) -> str:
@@ -205,7 +232,10 @@ def build_plugin(build_dir=None, *, jobs: int = 2, target: str = "meshlab") -> P
     default = DEFAULT_BUILD_DIR if target == "meshlab" else DEFAULT_BUILD_DIR.with_name("meshlab_plugin_pymeshlab")
     build_dir = Path(build_dir or default)
     build_dir.mkdir(parents=True, exist_ok=True)
-    configure = [pre["cmake"], "-S", str(plugin_source_dir()), "-B", str(build_dir),
+    sources = plugin_source_dir()
+    _forget_other_source_tree(build_dir, sources)
+    log.info("plugin sources: %s", sources)
+    configure = [pre["cmake"], "-S", str(sources), "-B", str(build_dir),
                  f"-DMESHLAB_COMMON_LIBRARY={pre['meshlab_common']}", f"-DPython3_EXECUTABLE={sys.executable}",
                  f"-DMESHLAB_FILTERS_PYTHON={sys.executable}", "-DCMAKE_BUILD_TYPE=Release"]
     if target == "meshlab":
@@ -222,6 +252,23 @@ def build_plugin(build_dir=None, *, jobs: int = 2, target: str = "meshlab") -> P
     if not out.is_file():
         raise PrerequisiteError(f"the build finished but {out} is missing")
     return out
+
+
+def _forget_other_source_tree(build_dir: Path, sources: Path) -> None:
+    """Drop a CMake cache that was configured from another copy of the sources.
+
+    CMake refuses to reuse a build folder configured for a different source
+    folder (e.g. a checkout, then an installed package, or another venv).
+    """
+    cache = build_dir / "CMakeCache.txt"
+    if not cache.is_file():
+        return
+    m = re.search(r"^CMAKE_HOME_DIRECTORY:INTERNAL=(.*)$", cache.read_text(encoding="utf-8", errors="replace"), re.M)
+    if m and Path(m.group(1).strip()).resolve() != sources.resolve():
+        log.info("the build folder %s was configured for the sources in %s: configuring it afresh for %s",
+                 build_dir, m.group(1).strip(), sources)
+        cache.unlink()
+        shutil.rmtree(build_dir / "CMakeFiles", ignore_errors=True)
 
 
 def built_pymeshlab_plugin(build_dir=None) -> Path:

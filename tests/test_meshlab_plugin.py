@@ -19,16 +19,37 @@ pytestmark = [
 ]
 
 
+def _installed_command(*args, cwd):
+    """``meshlab-filters ARGS`` of the package installed in this Python, as a user runs it.
+
+    A subprocess started outside the checkout with no PYTHONPATH: it imports the
+    installed ``meshlab_filters`` (pytest's own imports come from the checkout),
+    so the build compiles the C++ sources the installation ships.
+    """
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    code = "import sys; from meshlab_filters.cli import main; sys.exit(main(sys.argv[1:]))"
+    return subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, env=env, capture_output=True, text=True,
+                          timeout=900)
+
+
 @pytest.fixture(scope="module", autouse=True)
-def installed_plugin():
+def installed_plugin(tmp_path_factory):
     """The bridge plugin in MeshLab's plugin folder: built and installed here when MeshLab's sources are at hand."""
     target = mpc.DEBIAN_PLUGIN_DIR / mpc.PLUGIN_FILE
     if not target.is_file():
         try:
-            mpc.install_plugin(mpc.build_plugin())
-        except Exception as exc:  # no sources, no compiler, no write access: say so
+            mpc.check_prerequisites("meshlab")
+        except mpc.PrerequisiteError as exc:  # no sources, no compiler, ...: say so
             pytest.skip(f"bridge plugin not installed and not buildable here ({exc}); "
                         "see docs/MESHLAB_PLUGIN.md: meshlab-filters meshlab-plugin install")
+        proc = _installed_command("meshlab-plugin", "install", cwd=tmp_path_factory.mktemp("install"))
+        if proc.returncode == 2 and "cannot write to" in proc.stderr:
+            pytest.skip(f"bridge plugin not installed and not installable here: {proc.stderr.strip()}")
+        assert proc.returncode == 0 and target.is_file(), proc.stderr[-3000:]
     return target
 
 SEGMENT = "Segmentation: Hierarchical Skeleton-based (thesis 4.2)"
@@ -198,16 +219,18 @@ print(json.dumps({"ours": sorted(n for n in names if n in {"compute_segmentation
 """
 
 
-def _pymeshlab_plugin():
+def _pymeshlab_plugin(tmp_path):
     try:
         return mpc.built_pymeshlab_plugin()
     except mpc.PrerequisiteError:
         pass
-    try:  # build it here when MeshLab 2025.07's sources are at hand
-        mpc.build_plugin(target="pymeshlab")
-        return mpc.built_pymeshlab_plugin()
-    except Exception as exc:
+    try:  # build it here (from the installed package's sources) when MeshLab 2025.07's sources are at hand
+        mpc.check_prerequisites("pymeshlab")
+    except mpc.PrerequisiteError as exc:
         pytest.skip(f"pymeshlab build of the bridge plugin not available ({exc})")
+    proc = _installed_command("meshlab-plugin", "build", "--target", "pymeshlab", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return mpc.built_pymeshlab_plugin()
 
 
 def test_pymeshlab_load_plugin_runs_a_mixed_preset_like_run_preset(frame_file, tmp_path):
@@ -217,7 +240,7 @@ def test_pymeshlab_load_plugin_runs_a_mixed_preset_like_run_preset(frame_file, t
 
     from meshlab_filters.mlx import shipped_preset_path
 
-    plugin = _pymeshlab_plugin()
+    plugin = _pymeshlab_plugin(tmp_path)
     preset = shipped_preset_path("cleanup_then_segment")
     _, nf_py, labels_py = _pure_python(frame_file, preset)
     saved, labels_file = tmp_path / "saved.mlx", tmp_path / "labels.npy"
