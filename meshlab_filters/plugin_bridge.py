@@ -40,29 +40,63 @@ FILTER_CLASS_BITS = {
     "Polygonal": 0x20000, "Camera": 0x40000,
 }
 
-# Registry category (MeshLab's menu title) -> filter class. MeshLab refuses a
-# plugin filter of class Generic, so unknown categories fall back to Quality.
+# Registry category -> filter class, which decides the Filters submenu MeshLab
+# shows a filter in (MeshLab's menu titles, 2020.09 and 2025.07 alike, except
+# the aliases below). MeshLab refuses a plugin filter of class Generic.
 _CATEGORY_CLASS = {
-    "quality measure and computations": "Quality",
+    "selection": "Selection",
+    "cleaning and repairing": "Cleaning",
     "create new mesh layer": "MeshCreation",
     "remeshing, simplification and reconstruction": "Remeshing",
-    "point set": "PointSet",
-    "cleaning and repairing": "Cleaning",
-    "selection": "Selection",
+    "polygonal and quad mesh": "Polygonal",
     "color creation and processing": "VertexColoring",
+    "smoothing, fairing and deformation": "Smoothing",
+    "quality measure and computations": "Quality",
     "normals, curvatures and orientation": "Normal",
     "mesh layer": "Layer",
-    "sampling": "Sampling",
-    "smoothing, fairing and deformation": "Smoothing",
-    "texture": "Texture",
+    "raster layer": "RasterLayer",
     "range map": "RangeMap",
+    "point set": "PointSet",
+    "sampling": "Sampling",
+    "texture": "Texture",
     "camera": "Camera",
+    # not a MeshLab menu: MeshLab 2025.07 files its own "ICP Between Meshes" and
+    # "Global Align Meshes" (filter_icp) under Remeshing, so alignment goes there too
+    "alignment and registration": "Remeshing",
 }
+
+#: The Filters submenu MeshLab 2020.09 (and 2025.07) shows each class in (``mainwindow_Init.cpp``).
+MESHLAB_MENU = {
+    "Selection": "Selection", "Cleaning": "Cleaning and Repairing", "MeshCreation": "Create New Mesh Layer",
+    "Remeshing": "Remeshing, Simplification and Reconstruction", "Polygonal": "Polygonal and Quad Mesh",
+    "FaceColoring": "Color Creation and Processing", "VertexColoring": "Color Creation and Processing",
+    "MeshColoring": "Color Creation and Processing", "Smoothing": "Smoothing, Fairing and Deformation",
+    "Quality": "Quality Measure and Computations", "Measure": "Quality Measure and Computations",
+    "Normal": "Normals, Curvatures and Orientation", "Layer": "Mesh Layer", "RasterLayer": "Raster Layer",
+    "RangeMap": "Range Map", "PointSet": "Point Set", "Sampling": "Sampling", "Texture": "Texture",
+    "Camera": "Camera",
+}
+_warned_categories: set = set()
 
 
 def meshlab_filter_class(category: str) -> str:
-    """The MeshLab ``FilterClass`` name for a registry category (never ``Generic``)."""
-    return _CATEGORY_CLASS.get(category.strip().lower(), "Quality")
+    """The MeshLab ``FilterClass`` name for a registry category (never ``Generic``).
+
+    A category MeshLab has no menu for falls back to ``Quality`` with a warning.
+    """
+    key = category.strip().lower()
+    if key not in _CATEGORY_CLASS:
+        if key not in _warned_categories:
+            _warned_categories.add(key)
+            log.warning("filter category %r is not one of MeshLab's Filters menus: shown under %r", category,
+                        MESHLAB_MENU["Quality"])
+        return "Quality"
+    return _CATEGORY_CLASS[key]
+
+
+def meshlab_menu(category: str) -> str:
+    """The title of the Filters submenu in which MeshLab shows a filter of this registry category."""
+    return MESHLAB_MENU[meshlab_filter_class(category)]
 
 
 def _param_description(p) -> dict:
