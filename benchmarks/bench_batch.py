@@ -32,7 +32,7 @@ def _make(root: Path, name: str, motion: str, frames: int, vertices: int) -> Pat
 
 
 def throughput(args) -> dict:
-    from meshlab_filters.run_batch import run_batch
+    from meshlab_filters.pipeline.run_batch import run_batch
 
     work = Path(tempfile.mkdtemp(prefix="bench_batch_"))
     motions = ["arm_swing", "walk", "run", "dance", "turn360", "touch"]
@@ -65,7 +65,7 @@ def memory(args) -> dict:
     res = {}
     for n in (args.short, args.long):
         seq = _make(work, f"len{n}", "dance", n, args.vertices)
-        cmd = [sys.executable, "-m", "meshlab_filters.cli", "track", str(seq / "frames"), "--out", str(work / f"out{n}"),
+        cmd = [sys.executable, "-m", "meshlab_filters.cli.main", "track", str(seq / "frames"), "--out", str(work / f"out{n}"),
                "--skeleton", str(seq / "init_skeleton.json")]
         mb, dt = _peak_rss_mb(cmd)
         res[n] = {"peak_rss_mb": round(mb, 1), "seconds": round(dt, 1), "seconds_per_frame": round(dt / n, 3)}

@@ -29,10 +29,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     import pymeshlab
 
-    from meshlab_filters import adapter
-    from meshlab_filters.extract_fused_limb_skeletons import LIMB_CHAINS, fused_limb_skeletons
-    from meshlab_filters.mesh_data import MeshData
-    from meshlab_filters.segment_by_skeleton import mesh_topology
+    from meshlab_filters.meshlab import adapter
+    from meshlab_filters.skeleton.extract_fused_limb_skeletons import LIMB_CHAINS, fused_limb_skeletons
+    from meshlab_filters.model.mesh_data import MeshData
+    from meshlab_filters.segmentation.segment_by_skeleton import mesh_topology
     from meshlab_filters.synthetic import generate_frame
     from test_fused_limb_skeletons import _limbs_turned
 

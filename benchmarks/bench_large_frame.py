@@ -57,7 +57,7 @@ def main():
     del ms
     for name, frames in (("normal", seq / "frames"), ("with_big_frame", big)):
         out = work / f"out_{name}"
-        mb, code, dt = _peak([sys.executable, "-m", "meshlab_filters.cli", "track", str(frames), "--out", str(out),
+        mb, code, dt = _peak([sys.executable, "-m", "meshlab_filters.cli.main", "track", str(frames), "--out", str(out),
                               "--skeleton", str(init)])
         res[name] = {"peak_rss_mb": round(mb, 1), "seconds": round(dt, 2), "exit": code}
     lab = np.load(work / "out_with_big_frame" / "labels" / "frame_0002.npy")

@@ -38,7 +38,7 @@ _CHILD = r"""
 import json, sys, time
 t0 = time.perf_counter()
 import pymeshlab
-from meshlab_filters import meshlab_plugin_command as mpc
+from meshlab_filters.meshlab import plugin_build as mpc
 mpc.load_pymeshlab_plugin(sys.argv[1])
 load = time.perf_counter() - t0
 times = []
@@ -70,13 +70,13 @@ def main() -> int:
     import pymeshlab
 
     import meshlab_filters
-    from meshlab_filters import adapter, plugin_bridge
-    from meshlab_filters import meshlab_plugin_command as mpc
-    from meshlab_filters.array_document import ArrayDocument, ArrayMesh
-    from meshlab_filters.mesh_data import MeshData
-    from meshlab_filters.skeleton import write_skeleton
+    from meshlab_filters.meshlab import adapter, plugin_bridge
+    from meshlab_filters.meshlab import plugin_build as mpc
+    from meshlab_filters.meshlab.array_document import ArrayDocument, ArrayMesh
+    from meshlab_filters.model.mesh_data import MeshData
+    from meshlab_filters.model.skeleton import write_skeleton
     from meshlab_filters.synthetic import generate_frame
-    from meshlab_filters.mlx import shipped_preset_path
+    from meshlab_filters.meshlab.mlx import shipped_preset_path
 
     work = Path(tempfile.mkdtemp(prefix="bench_plugin_"))
     fr = generate_frame(5, motion="walk", frames=20, vertices=args.vertices)

@@ -209,7 +209,7 @@ def main(argv=None) -> int:
     if args.json:
         keep = ("stem", "core", "strict", "fused", "jmean", "jmax", "worst_joint", "lost", "seconds", "height",
                 "mm_per_unit")
-        from meshlab_filters._atomic import atomic_write_text
+        from meshlab_filters.io.atomic import atomic_write_text
 
         atomic_write_text(args.json, json.dumps(
             [{"sequence": s[0], "clip": s[1], "start": s[2], "body": s[4], "scale": s[5], "up": s[6],

@@ -38,13 +38,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from meshlab_filters import adapter  # noqa: E402
-from meshlab_filters.body_model import PART_IDS  # noqa: E402
-from meshlab_filters.curvature_features import (compute_vertex_normals, matched_feature_thresholds,  # noqa: E402
+from meshlab_filters.meshlab import adapter# noqa: E402
+from meshlab_filters.model.body_model import PART_IDS  # noqa: E402
+from meshlab_filters.registration.curvature_features import (compute_vertex_normals, matched_feature_thresholds,  # noqa: E402
                                                 smooth_vertex_normals, surface_curvature_feature)
-from meshlab_filters.register_parts_over_time import register_parts_over_time  # noqa: E402
-from meshlab_filters.registration import register_icp, rotation_angle_degrees  # noqa: E402
-from meshlab_filters.skeleton import Skeleton, read_skeleton  # noqa: E402
+from meshlab_filters.registration.register_parts_over_time import register_parts_over_time  # noqa: E402
+from meshlab_filters.model.geometry import rotation_angle_degrees  # noqa: E402
+from meshlab_filters.registration.icp import register_icp  # noqa: E402
+from meshlab_filters.model.skeleton import Skeleton, read_skeleton  # noqa: E402
 
 log = logging.getLogger("bench_registration")
 #: Normal-smoothing iterations of the ICP objective's normals in the "symmetric, smoothed" variant.
@@ -253,9 +254,9 @@ def run_temporal(frames, part, percentile, window, masks=None, **options):
     skels = [Skeleton(fr["skel"].joints.copy()) for fr in frames]
     kw = dict(faces=[fr["f"] for fr in frames])
     if masks is None and percentile < 100:
-        kw.update(percentile=percentile)
+        kw.update(feature_percentile=percentile)
     else:
-        kw.update(percentile=100.0, feature_masks=masks)
+        kw.update(feature_percentile=100.0, feature_masks=masks)
     reg = register_parts_over_time([fr["v"] for fr in frames], [fr["n"] for fr in frames],
                                    [np.where(fr["labels"] == pid, pid, 0) for fr in frames], skels,
                                    window=window, parts=[part], **kw, **options)

@@ -31,11 +31,11 @@ from pathlib import Path
 
 import numpy as np
 
-from meshlab_filters.body_model import JOINT_NAMES, PART_IDS
-from meshlab_filters.evaluate_segmentation import area_ratio_variation, joint_error, score_segmentation
-from meshlab_filters.segment_by_skeleton import ColorModel, mesh_topology, nearest_bone_labels, segment_by_skeleton
-from meshlab_filters.skeleton import read_skeleton
-from meshlab_filters.track_sequence import SequenceTracker
+from meshlab_filters.model.body_model import JOINT_NAMES, PART_IDS
+from meshlab_filters.segmentation.evaluate_segmentation import area_ratio_variation, joint_error, score_segmentation
+from meshlab_filters.segmentation.segment_by_skeleton import ColorModel, mesh_topology, nearest_bone_labels, segment_by_skeleton
+from meshlab_filters.model.skeleton import read_skeleton
+from meshlab_filters.tracking.track_frame import SequenceTracker
 
 MOTIONS = ("arm_swing", "walk", "run", "turn360", "touch", "dance")
 
@@ -53,7 +53,7 @@ def sequence_dir(data: Path, motion: str, body: str) -> Path:
 
 
 def load_sequence(d: Path, limit: int | None = None, step: int = 1):
-    from meshlab_filters import adapter
+    from meshlab_filters.meshlab import adapter
 
     frames = sorted((d / "frames").glob("*.ply"))[:limit][::step]
     for p in frames:
@@ -74,7 +74,7 @@ def track_and_score(frames, *, init: str = "gt", keep: bool = False, **tracker_o
             if init == "gt":
                 start = fr["s"]
             else:
-                from meshlab_filters.skeleton_from_geodesic_bands import initialise_skeleton
+                from meshlab_filters.skeleton.initialise_from_geodesic_bands import initialise_skeleton
 
                 start = initialise_skeleton(fr["v"], fr["f"]).skeleton
         t = time.perf_counter()
@@ -199,10 +199,10 @@ def cmd_ablation(args) -> None:
                  for i, (n, kw) in enumerate(SEGMENTATION_STEPS)]
     full = dict(realign=True, **SEGMENTATION_STEPS[-1][1])
     rows_cfg.append(("full, realignment by centres of mass only (no ring aims, rigid head, wrist/ankle ranges)",
-                     dict(full, frame_options=dict(aim_at_rings=False, rigid_head=False, anatomical_limits=False))))
+                     dict(full, aim_at_rings=False, rigid_head=False, anatomical_limits=False)))
     rows_cfg.append((no_hierarchy[0], dict(realign=True, **no_hierarchy[1])))
     rows_cfg.append(("full + fused-limb skeletons from geodesic bands (4.3.1)",
-                     dict(full, frame_options=dict(fused_limb_skeletons=True))))
+                     dict(full, fused_limb_skeletons=True)))
     rows_cfg.insert(len(rows_cfg), ("full segmentation, NO realignment", dict(realign=False, **SEGMENTATION_STEPS[-1][1])))
     rows_cfg.append(("+ colour refinement (full pipeline + colour)", dict(realign=True, color=True, **SEGMENTATION_STEPS[-1][1])))
     for name, kw in rows_cfg:
@@ -232,8 +232,9 @@ def _reference_code(path: str):
 def cmd_speed(args) -> None:
     import pymeshlab
 
-    from meshlab_filters.realign_skeleton import realignment_reference
-    from meshlab_filters.track_sequence import track_folder, track_frame
+    from meshlab_filters.skeleton.realign_to_segmentation import realignment_reference
+    from meshlab_filters.pipeline.track_folder import track_folder
+    from meshlab_filters.tracking.track_frame import track_frame
 
     d = sequence_dir(Path(args.data), args.motion, args.body)
     paths = sorted((d / "frames").glob("*.ply"))
@@ -280,17 +281,14 @@ def cmd_speed(args) -> None:
         joint_diff = float(np.abs(a.skeleton.joints - b.skeleton.joints).max())
         timed.update(ref_recursion=ref_recursion, ref_segmentation=ref_segmentation)
 
-    from meshlab_filters._mesh_kernels import clear_caches
-
     for fn in timed.values():                     # warm-up
         fn()
-    # interleaved rounds: a burst of load on the shared machine hits every measurement alike; the
-    # kernels' caches (last distance terms, patches, k-d tree) are emptied before every call, as for
-    # a new frame, so that no measurement reuses what the previous one computed on the same frame
+    # interleaved rounds: a burst of load on the shared machine hits every measurement alike; every
+    # call builds its frame's topology, whose cache (distance terms, patches, k-d tree) starts empty,
+    # so that no measurement reuses what the previous one computed on the same frame
     times = {k: [] for k in timed}
     for _ in range(args.repeats):
         for k, fn in timed.items():
-            clear_caches()
             t = time.perf_counter()
             fn()
             times[k].append(time.perf_counter() - t)

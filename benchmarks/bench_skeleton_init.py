@@ -40,9 +40,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MESHLAB_FILTERS_NO_PYMESHLAB", "1")  # core only: no MeshSet needed
 
-from meshlab_filters.body_model import JOINT_INDEX, JOINT_NAMES  # noqa: E402
+from meshlab_filters.model.body_model import JOINT_INDEX, JOINT_NAMES  # noqa: E402
 from meshlab_filters.errors import SkeletonInitialisationError  # noqa: E402
-from meshlab_filters.skeleton_from_geodesic_bands import initialise_skeleton  # noqa: E402
+from meshlab_filters.skeleton.initialise_from_geodesic_bands import initialise_skeleton  # noqa: E402
 from meshlab_filters.synthetic import MOTIONS, generate_frame  # noqa: E402
 
 TIPS = ("head_top", "l_hand_tip", "r_hand_tip", "l_toe", "r_toe")

@@ -27,9 +27,9 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from meshlab_filters.body_model import part_color_table
-    from meshlab_filters.extract_fused_limb_skeletons import LIMB_CHAINS, fused_limb_skeletons
-    from meshlab_filters.skeleton import Skeleton
+    from meshlab_filters.model.body_model import part_color_table
+    from meshlab_filters.skeleton.extract_fused_limb_skeletons import LIMB_CHAINS, fused_limb_skeletons
+    from meshlab_filters.model.skeleton import Skeleton
     from meshlab_filters.synthetic import generate_frame
     from test_fused_limb_skeletons import _limbs_turned
 

@@ -22,8 +22,12 @@ class PresetError(MeshlabFiltersError, ValueError):
     """A MeshLab filter script (MLX) cannot be read or run."""
 
 
-class FilterParameterError(MeshlabFiltersError, ValueError):
-    """A custom filter was called with an unknown parameter or a wrong type."""
+class InvalidParameterError(MeshlabFiltersError, ValueError):
+    """An option of an algorithm is out of its range or of the wrong kind (core functions, options classes)."""
+
+
+class FilterParameterError(InvalidParameterError):
+    """A custom filter was called with an unknown parameter or a wrong type (the MeshSet filter layer)."""
 
 
 class SkeletonInitialisationError(MeshlabFiltersError, RuntimeError):

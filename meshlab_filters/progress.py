@@ -3,7 +3,7 @@
 Use :func:`progress_bar` wherever work runs over frames, pairs or sequences,
 instead of setting up tqdm by hand::
 
-    from .progress import progress_bar
+    from meshlab_filters.progress import progress_bar
 
     for frame in progress_bar(frames, desc="track", enabled=progress):
         ...

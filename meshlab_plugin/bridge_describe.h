@@ -1,4 +1,4 @@
-// Ask the Python registry for its filters (meshlab_filters.plugin_bridge.describe_filters_json).
+// Ask the Python registry for its filters (meshlab_filters.meshlab.plugin_bridge.describe_filters_json).
 // Include after python_embed.h.
 #pragma once
 
@@ -10,7 +10,7 @@
 
 namespace mlf {
 
-static const char *BRIDGE_MODULE = "meshlab_filters.plugin_bridge";
+static const char *BRIDGE_MODULE = "meshlab_filters.meshlab.plugin_bridge";
 
 // The filters, or none with ``error`` set (then every filter call reports it).
 inline QVector<BridgeFilter> describeFilters(QString &error)

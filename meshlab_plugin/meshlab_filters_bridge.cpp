@@ -1,4 +1,4 @@
-// The generic bridge plugin: see meshlab_filters/plugin_bridge.py for the Python side.
+// The generic bridge plugin: see meshlab_filters/meshlab/plugin_bridge.py for the Python side.
 // Python.h first: Qt defines a `slots` macro that breaks object.h.
 #include "python_embed.h"
 #include "meshlab_filters_bridge.h"

@@ -1,4 +1,4 @@
-// The generic bridge plugin, MeshLab 2025.07 API; see meshlab_filters/plugin_bridge.py.
+// The generic bridge plugin, MeshLab 2025.07 API; see meshlab_filters/meshlab/plugin_bridge.py.
 // Python.h first: Qt defines a `slots` macro that breaks object.h.
 #include "python_embed.h"
 #include "meshlab_filters_bridge_2025.h"

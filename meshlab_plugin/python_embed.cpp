@@ -93,9 +93,9 @@ bool ensurePython(std::string &error)
         }
         started = true;
         GIL gil;
-        Ref mod(PyImport_ImportModule("meshlab_filters.plugin_bridge"));
+        Ref mod(PyImport_ImportModule("meshlab_filters.meshlab.plugin_bridge"));
         if (!mod) {
-            startError = "cannot import meshlab_filters.plugin_bridge: " + fetchPythonError() +
+            startError = "cannot import meshlab_filters.meshlab.plugin_bridge: " + fetchPythonError() +
                          " (is meshlab_filters installed in the Python that MeshLab starts? "
                          "set MESHLAB_FILTERS_PYTHON or PYTHONPATH)";
         }

@@ -33,7 +33,7 @@ trap 'rm -f "$menus"' EXIT
 # which of our filters each Filters submenu must show (from the registry, as the plugin files them)
 "$python" - "$menus" <<'PY' || { echo "screenshots: meshlab_filters is not importable by $python (activate its venv or set PYTHON)" >&2; exit 2; }
 import json, sys
-from meshlab_filters.plugin_bridge import describe_filters, MESHLAB_MENU
+from meshlab_filters.meshlab.plugin_bridge import describe_filters, MESHLAB_MENU
 menus = {}
 for f in describe_filters():
     menus.setdefault(MESHLAB_MENU[f["filter_class"]], []).append(f["display_name"])

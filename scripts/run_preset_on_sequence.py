@@ -5,7 +5,7 @@ Usage: python scripts/run_preset_on_sequence.py PRESET FRAMES_DIR --out OUT [--f
 """
 import sys
 
-from meshlab_filters.cli import main
+from meshlab_filters.cli.main import main
 
 if __name__ == "__main__":
     sys.exit(main(["run-preset", *sys.argv[1:]]))

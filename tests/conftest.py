@@ -9,7 +9,7 @@ def make_frame(seed: int, *, subdiv: int = 4, floater: bool = True, duplicate: b
     """A noisy coloured blob (+ a tiny floating piece and duplicated faces) as MeshData."""
     import pymeshlab
 
-    from meshlab_filters.mesh_data import MeshData
+    from meshlab_filters.model.mesh_data import MeshData
 
     rng = np.random.default_rng(seed)
     ms = pymeshlab.MeshSet()
@@ -62,7 +62,7 @@ def precise_rotation_angle_deg(R) -> float:
 @pytest.fixture(scope="session")
 def frames_dir(tmp_path_factory):
     """A read-only folder of 20 frames, named so that natural order matters (f2 before f10)."""
-    from meshlab_filters import adapter
+    from meshlab_filters.meshlab import adapter
 
     d = tmp_path_factory.mktemp("frames")
     for i in range(1, 21):

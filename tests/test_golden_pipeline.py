@@ -68,8 +68,8 @@ def _bvh_numbers(path: Path) -> tuple[str, np.ndarray]:
 
 def run_pipeline(work: Path) -> dict:
     """Run every stage on every golden sequence under ``work``; return the arrays to compare."""
-    from meshlab_filters.cli import main
-    from meshlab_filters.skeleton import read_skeleton
+    from meshlab_filters.cli.main import main
+    from meshlab_filters.model.skeleton import read_skeleton
 
     out: dict = {}
     for name, opts in SEQUENCES:
@@ -89,7 +89,7 @@ def run_pipeline(work: Path) -> dict:
         assert main(["--no-progress", "export-bvh", str(run), "--out", str(work / name / "motion.bvh")]) == 0
         assert main(["--no-progress", "export-mlp", str(run)]) == 0
         stems = sorted(p.stem for p in (synth / "frames").glob("*.ply"))
-        from meshlab_filters import adapter
+        from meshlab_filters.meshlab import adapter
 
         for stem in stems:
             v = adapter.load_mesh(synth / "frames" / f"{stem}.ply").vertices
@@ -98,7 +98,7 @@ def run_pipeline(work: Path) -> dict:
             sk = read_skeleton(run / "skeletons" / f"{stem}.json")
             out[f"{name}/{stem}/joints"] = np.asarray(sk.joints, np.float64)
             rot = np.full((15, 3, 3), np.nan)
-            from meshlab_filters.body_model import PART_NAMES
+            from meshlab_filters.model.body_model import PART_NAMES
 
             for i, part in enumerate(PART_NAMES):
                 if part in (sk.rotations or {}):

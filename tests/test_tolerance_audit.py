@@ -168,7 +168,7 @@ def test_the_scan_finds_the_checks_that_failed_on_a_fresh_machine():
 
 def test_no_test_checks_an_arccos_angle_below_its_resolution():
     # (this file is left out: its first test shows the resolution with the very pattern)
-    files = [p for p in sorted(TESTS.glob("test_*.py")) if p.name != Path(__file__).name] + [TESTS / "conftest.py"]
+    files = [p for p in sorted(TESTS.rglob("test_*.py")) if p.name != Path(__file__).name] + [TESTS / "conftest.py"]
     sources = {p: p.read_text(encoding="utf-8") for p in files}
     names = arccos_based_names([ast.parse(s, str(p)) for p, s in sources.items()])
     tight = {p.name: hits for p, s in sources.items() if (hits := tight_arccos_tolerances(s, names, str(p)))}

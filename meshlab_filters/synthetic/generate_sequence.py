@@ -32,6 +32,8 @@ References
 """
 from __future__ import annotations
 
+from meshlab_filters.errors import InvalidParameterError
+
 import json
 import logging
 import time
@@ -40,13 +42,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..body_model import N_PARTS, PART_NAMES
-from ..skeleton import Skeleton
-from .motions import MOTIONS, motion_pose
-from .pose_and_skin import (REGION_COLORS, RiggedBody, apply_rest_corrections, forward_kinematics, pose_joints,
+from meshlab_filters.model.body_model import N_PARTS, PART_NAMES
+from meshlab_filters.model.skeleton import Skeleton
+from meshlab_filters.synthetic.motions import MOTIONS, motion_pose
+from meshlab_filters.synthetic.pose_and_skin import (REGION_COLORS, RiggedBody, apply_rest_corrections, forward_kinematics, pose_joints,
                             pose_points, skin_vertices)
-from ..geometry import vertex_normals
-from .reconstruct_visual_hull import reconstruct_visual_hull, topology
+from meshlab_filters.model.geometry import vertex_normals
+from meshlab_filters.synthetic.reconstruct_visual_hull import reconstruct_visual_hull, topology
 
 log = logging.getLogger(__name__)
 
@@ -69,14 +71,14 @@ GENERATOR_VERSION = 3
 def get_body(body: str = "procedural") -> RiggedBody:
     """The rigged body called ``body`` (``"procedural"`` or ``"makehuman"``), cached."""
     if body == "procedural":
-        from .procedural_body import build_procedural_body
+        from meshlab_filters.synthetic.procedural_body import build_procedural_body
 
         return build_procedural_body()
     if body == "makehuman":
-        from .makehuman_body import build_makehuman_body
+        from meshlab_filters.synthetic.makehuman_body import build_makehuman_body
 
         return build_makehuman_body()
-    raise ValueError(f"unknown body {body!r}; expected one of {', '.join(BODIES)}")
+    raise InvalidParameterError(f"unknown body {body!r}; expected one of {', '.join(BODIES)}")
 
 
 def up_rotation(up: str) -> np.ndarray:
@@ -87,7 +89,7 @@ def up_rotation(up: str) -> np.ndarray:
         return np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
     if up == "x":   # y -> x, x -> -y
         return np.array([[0, 1.0, 0], [-1.0, 0, 0], [0, 0, 1.0]])
-    raise ValueError(f"unknown up axis {up!r}; expected one of x, y, z")
+    raise InvalidParameterError(f"unknown up axis {up!r}; expected one of x, y, z")
 
 
 def frame_stem(index: int) -> str:
@@ -169,29 +171,29 @@ class SyntheticFrame:
 def _check_options(motion, frames, body, vertices, cameras, noise, scale, up, fps, bvh=None, start=0.0,
                    bvh_mapping=None):
     if motion not in MOTIONS and motion != BVH_MOTION:
-        raise ValueError(f"unknown motion {motion!r}; expected one of {', '.join(MOTIONS + (BVH_MOTION,))}")
+        raise InvalidParameterError(f"unknown motion {motion!r}; expected one of {', '.join(MOTIONS + (BVH_MOTION,))}")
     if motion == BVH_MOTION and bvh is None:
-        raise ValueError("expected a BVH file with motion 'bvh' (--bvh FILE), found none")
+        raise InvalidParameterError("expected a BVH file with motion 'bvh' (--bvh FILE), found none")
     if motion != BVH_MOTION and (bvh is not None or bvh_mapping is not None or float(start) != 0.0):
-        raise ValueError(f"expected --bvh, --bvh-mapping and --start only with --motion bvh, found motion {motion!r}")
+        raise InvalidParameterError(f"expected --bvh, --bvh-mapping and --start only with --motion bvh, found motion {motion!r}")
     if not (np.isfinite(float(start)) and float(start) >= 0):
-        raise ValueError(f"expected --start >= 0 seconds, got {start}")
+        raise InvalidParameterError(f"expected --start >= 0 seconds, got {start}")
     if body not in BODIES:
-        raise ValueError(f"unknown body {body!r}; expected one of {', '.join(BODIES)}")
+        raise InvalidParameterError(f"unknown body {body!r}; expected one of {', '.join(BODIES)}")
     if int(frames) < 1:
-        raise ValueError(f"expected frames >= 1, got {frames}")
+        raise InvalidParameterError(f"expected frames >= 1, got {frames}")
     if int(vertices) < 500:
-        raise ValueError(f"expected a target of at least 500 vertices, got {vertices}")
+        raise InvalidParameterError(f"expected a target of at least 500 vertices, got {vertices}")
     if int(cameras) < 3:
-        raise ValueError(f"expected at least 3 cameras for a visual hull, got {cameras}")
+        raise InvalidParameterError(f"expected at least 3 cameras for a visual hull, got {cameras}")
     if not (np.isfinite(noise) and noise >= 0):
-        raise ValueError(f"expected noise >= 0 (fraction of the body height), got {noise}")
+        raise InvalidParameterError(f"expected noise >= 0 (fraction of the body height), got {noise}")
     if not (np.isfinite(scale) and scale > 0):
-        raise ValueError(f"expected a positive scale, got {scale}")
+        raise InvalidParameterError(f"expected a positive scale, got {scale}")
     if up not in UP_AXES:
-        raise ValueError(f"unknown up axis {up!r}; expected one of x, y, z")
+        raise InvalidParameterError(f"unknown up axis {up!r}; expected one of x, y, z")
     if not (np.isfinite(fps) and fps > 0):
-        raise ValueError(f"expected fps > 0, got {fps}")
+        raise InvalidParameterError(f"expected fps > 0, got {fps}")
 
 
 def generate_frame(index: int = 1, *, motion: str = "turn360", frames: int = 40, body: str = "procedural",
@@ -242,7 +244,7 @@ def generate_frame(index: int = 1, *, motion: str = "turn360", frames: int = 40,
     _check_options(motion, frames, body, vertices, cameras, noise, scale, up, fps, bvh, start, bvh_mapping)
     index = int(index)
     if not 1 <= index <= int(frames):
-        raise ValueError(f"expected 1 <= index <= frames ({frames}), got {index}")
+        raise InvalidParameterError(f"expected 1 <= index <= frames ({frames}), got {index}")
     from scipy.spatial import cKDTree
 
     timings = {}
@@ -250,7 +252,7 @@ def generate_frame(index: int = 1, *, motion: str = "turn360", frames: int = 40,
     rig = get_body(body)
     H = rig.height
     if motion == BVH_MOTION:
-        from .retarget_bvh import bvh_window
+        from meshlab_filters.synthetic.retarget_bvh import bvh_window
 
         # the body's own rest pose is mapped onto the clip's: no rest corrections
         window = bvh_window(bvh, body=body, start=start, fps=fps, frames=frames, mapping=bvh_mapping)
@@ -309,7 +311,7 @@ def _meta_params(motion, frames, body, vertices, cameras, noise, scale, up, seed
     out = dict(motion=motion, frames=int(frames), body=body, vertices=int(vertices), cameras=int(cameras),
                noise=float(noise), scale=float(scale), up=up, seed=int(seed), fps=float(fps))
     if motion == BVH_MOTION:   # the clip's identity (content hash) and window, not its path
-        from .retarget_bvh import bvh_identity
+        from meshlab_filters.synthetic.retarget_bvh import bvh_identity
 
         out.update(bvh_identity(bvh, bvh_mapping), start=float(start))
     return out
@@ -350,17 +352,17 @@ def generate_sequence(out_dir, *, motion: str = "turn360", frames: int = 40, bod
     Path
         ``out_dir``.
     """
-    from .. import adapter
-    from .._atomic import atomic_save_npy, atomic_write_text, remove_stale_temporaries
-    from ..mesh_data import MeshData
-    from ..skeleton import write_skeleton
+    from meshlab_filters.meshlab import adapter
+    from meshlab_filters.io.atomic import atomic_save_npy, atomic_write_text, remove_stale_temporaries
+    from meshlab_filters.model.mesh_data import MeshData
+    from meshlab_filters.model.skeleton import write_skeleton
 
     _check_options(motion, frames, body, vertices, cameras, noise, scale, up, fps, bvh, start, bvh_mapping)
     out = Path(out_dir)
     params = _meta_params(motion, frames, body, vertices, cameras, noise, scale, up, seed, fps, bvh, start, bvh_mapping)
     window = None
     if motion == BVH_MOTION:   # read, map and retarget first: a bad file or window writes nothing
-        from .retarget_bvh import bvh_window
+        from meshlab_filters.synthetic.retarget_bvh import bvh_window
 
         window = bvh_window(bvh, body=body, start=start, fps=fps, frames=frames, mapping=bvh_mapping)
     meta_path = out / "gt" / "meta.json"
@@ -399,7 +401,7 @@ def generate_sequence(out_dir, *, motion: str = "turn360", frames: int = 40, bod
     if window is not None:
         meta["bvh"] = {**window.record, "file": str(Path(bvh).resolve()),
                        "times": [round(float(x), 6) for x in window.times]}
-    from ..progress import progress_bar
+    from meshlab_filters.progress import progress_bar
 
     it = progress_bar(range(1, int(frames) + 1), desc=f"synth {motion}/{body}", unit="frame",
                       enabled=False if progress is False else None)

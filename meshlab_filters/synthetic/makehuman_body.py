@@ -29,6 +29,8 @@ References
 """
 from __future__ import annotations
 
+from meshlab_filters.errors import InvalidParameterError
+
 import functools
 import json
 import logging
@@ -37,8 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..body_model import JOINT_INDEX, JOINT_NAMES, MAIN_BONE, N_PARTS, PART_IDS, PART_NAMES
-from .pose_and_skin import RiggedBody, reference_rest_corrections
+from meshlab_filters.model.body_model import JOINT_INDEX, JOINT_NAMES, MAIN_BONE, N_PARTS, PART_IDS, PART_NAMES
+from meshlab_filters.synthetic.pose_and_skin import RiggedBody, reference_rest_corrections
 
 log = logging.getLogger(__name__)
 
@@ -124,7 +126,7 @@ def read_obj_group(path, group: str = "body", *, helper_prefix: str = "joint-"):
     V = np.asarray(verts, dtype=np.float64)
     F = np.asarray(tris, dtype=np.int64)
     if len(F) == 0:
-        raise ValueError(f"{path}: no faces in group {group!r}")
+        raise InvalidParameterError(f"{path}: no faces in group {group!r}")
     return V, F, np.unique(F), {k: np.array(sorted(v), np.int64) for k, v in helpers.items()}
 
 

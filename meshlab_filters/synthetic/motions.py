@@ -27,10 +27,12 @@ References
 """
 from __future__ import annotations
 
+from meshlab_filters.errors import InvalidParameterError
+
 import numpy as np
 
-from ..body_model import N_PARTS, PART_IDS
-from .pose_and_skin import Pose
+from meshlab_filters.model.body_model import N_PARTS, PART_IDS
+from meshlab_filters.synthetic.pose_and_skin import Pose
 
 MOTIONS: tuple[str, ...] = ("arm_swing", "walk", "run", "turn360", "touch", "dance")
 
@@ -114,9 +116,9 @@ def motion_angles(motion: str, index: int, *, frames: int, fps: float = 10.0, se
         Body height (translations scale with it).
     """
     if motion not in MOTIONS:
-        raise ValueError(f"unknown motion {motion!r}; expected one of {', '.join(MOTIONS)}")
+        raise InvalidParameterError(f"unknown motion {motion!r}; expected one of {', '.join(MOTIONS)}")
     if frames < 1 or not (1 <= index <= frames):
-        raise ValueError(f"expected 1 <= index <= frames, got index {index} of {frames} frames")
+        raise InvalidParameterError(f"expected 1 <= index <= frames, got index {index} of {frames} frames")
     t = (index - 1) / float(fps)
     phase = (index - 1) / float(frames)
     H = height

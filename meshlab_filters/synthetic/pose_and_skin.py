@@ -24,9 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..body_model import JOINT_INDEX, JOINT_NAMES, N_PARTS, PART_IDS, PART_NAMES
-from ..errors import InvalidSkeletonError
-from ..validation import validate_mesh, validate_per_vertex
+from meshlab_filters.model.body_model import JOINT_INDEX, JOINT_NAMES, N_PARTS, PART_IDS, PART_NAMES
+from meshlab_filters.errors import InvalidSkeletonError
+from meshlab_filters.model.geometry import rotation_angle_degrees, rotation_between
+from meshlab_filters.model.validation import validate_mesh, validate_per_vertex
 
 #: Parent part of every part in the kinematic tree (``body`` is the root).
 PART_PARENT: dict[str, str | None] = {
@@ -140,25 +141,9 @@ class Pose:
         return cls(np.tile(np.eye(3), (N_PARTS, 1, 1)))
 
     def __repr__(self) -> str:
-        ang = np.degrees(np.arccos(np.clip((np.trace(self.local_rotations, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+        ang = rotation_angle_degrees(self.local_rotations)
         return (f"<Pose max local angle {ang.max():.1f}° ({PART_NAMES[int(ang.argmax())]}), "
                 f"root translation {np.round(self.root_translation, 3).tolist()}>")
-
-
-def minimal_rotation(a, b) -> np.ndarray:
-    """The rotation of smallest angle taking direction ``a`` to direction ``b`` (3x3, Rodrigues)."""
-    a = np.asarray(a, np.float64) / np.linalg.norm(a)
-    b = np.asarray(b, np.float64) / np.linalg.norm(b)
-    v = np.cross(a, b)
-    c = float(a @ b)
-    if np.linalg.norm(v) < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        p = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-        p /= np.linalg.norm(p)
-        return 2 * np.outer(p, p) - np.eye(3)
-    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + K + K @ K / (1 + c)
 
 
 def reference_rest_corrections(joints, *, arm_angle: float = 15.0, leg_angle: float = 3.0) -> dict:
@@ -178,10 +163,10 @@ def reference_rest_corrections(joints, *, arm_angle: float = 15.0, leg_angle: fl
         fa = g(f"{s}_wrist") - g(f"{s}_elbow")
         th = g(f"{s}_knee") - g(f"{s}_hip")
         sh = g(f"{s}_ankle") - g(f"{s}_knee")
-        out[f"{s}_upper_arm"] = minimal_rotation(ua, (sx * np.sin(a), -np.cos(a), 0.0))
-        out[f"{s}_lower_arm"] = minimal_rotation(fa, ua)
-        out[f"{s}_upper_leg"] = minimal_rotation(th, (sx * np.sin(l), -np.cos(l), 0.0))
-        out[f"{s}_lower_leg"] = minimal_rotation(sh, th)
+        out[f"{s}_upper_arm"] = rotation_between(ua, (sx * np.sin(a), -np.cos(a), 0.0))
+        out[f"{s}_lower_arm"] = rotation_between(fa, ua)
+        out[f"{s}_upper_leg"] = rotation_between(th, (sx * np.sin(l), -np.cos(l), 0.0))
+        out[f"{s}_lower_leg"] = rotation_between(sh, th)
     return out
 
 
@@ -306,7 +291,7 @@ def joint_blend_weights(vertices, labels, joints, *, blend_width: float, blend_r
     child_w = np.zeros(n)
     pair = np.full((n, 2), -1)
     J = np.asarray(joints, np.float64)
-    from ..body_model import MAIN_BONE
+    from meshlab_filters.model.body_model import MAIN_BONE
     for child, parent in PART_PARENT.items():
         if parent is None:
             continue

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..body_model import part_color_table
+from meshlab_filters.model.body_model import part_color_table
 
 
 def render(vertices, faces, vertex_colors, *, up=(0.0, 1.0, 0.0), view_azimuth: float = 0.0,
@@ -94,7 +94,7 @@ def save_strip(path, frames, *, by: str = "labels", image_height: int = 360, tit
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .generate_sequence import up_rotation
+    from meshlab_filters.synthetic.generate_sequence import up_rotation
 
     ups = [up_rotation(f.params.get("up", "y"))[:, 1] for f in frames]
     allv = np.vstack([f.vertices for f in frames])

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..body_model import JOINT_INDEX, JOINT_NAMES, N_PARTS, PART_IDS, PART_NAMES
-from .pose_and_skin import RiggedBody, joint_blend_weights
+from meshlab_filters.model.body_model import JOINT_INDEX, JOINT_NAMES, N_PARTS, PART_IDS, PART_NAMES
+from meshlab_filters.synthetic.pose_and_skin import RiggedBody, joint_blend_weights
 
 log = logging.getLogger(__name__)
 
@@ -180,7 +180,7 @@ def rest_markers(J: np.ndarray) -> np.ndarray:
     towards the front of the body by about half the limb radius) so that the
     part's rotation about its own bone is observable; it is inside the body.
     """
-    from ..body_model import MAIN_BONE
+    from meshlab_filters.model.body_model import MAIN_BONE
 
     out = np.zeros((N_PARTS, 3))
     front = {"head": 0.05, "chest": 0.06, "body": 0.06}
@@ -249,7 +249,7 @@ def build_procedural_body(*, voxel_size: float = 0.006, target_vertices: int = 2
     verts, faces, _, _ = marching_cubes(D, level=0.0, spacing=(voxel_size,) * 3)
     verts = verts + lo
     faces = faces.astype(np.int64)  # outward for a negative-inside field
-    from .reconstruct_visual_hull import decimate
+    from meshlab_filters.synthetic.reconstruct_visual_hull import decimate
     verts, faces = decimate(verts, faces, target_vertices=target_vertices)
     labels = _owner_labels(verts, J, prims)
     regions = _regions(verts, labels)

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InvalidMotionError
+from meshlab_filters.errors import InvalidMotionError
 
 log = logging.getLogger(__name__)
 

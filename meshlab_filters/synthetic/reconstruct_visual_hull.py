@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InvalidMeshError
-from ..validation import validate_mesh
+from meshlab_filters.errors import InvalidMeshError, InvalidParameterError
+from meshlab_filters.model.validation import validate_mesh
 
 log = logging.getLogger(__name__)
 
@@ -85,7 +85,7 @@ def ring_cameras(target, radius_of_subject: float, *, n_cameras: int, distance: 
         Image size in pixels.
     """
     if n_cameras < 1:
-        raise ValueError(f"expected at least 1 camera, got {n_cameras}")
+        raise InvalidParameterError(f"expected at least 1 camera, got {n_cameras}")
     target = np.asarray(target, np.float64)
     up = np.asarray(up, np.float64)
     cams = []
@@ -392,10 +392,12 @@ def topology(vertices, faces) -> tuple[int, int]:
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
+    from meshlab_filters.model.topology import unique_edge_keys
+
     n = len(vertices)
     F = np.asarray(faces, np.int64)
     e = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    E = len(np.unique(e[:, 0] * n + e[:, 1]))
+    E = len(unique_edge_keys(F, n))
     A = sp.csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     used = np.zeros(n, bool)
     used[F.ravel()] = True

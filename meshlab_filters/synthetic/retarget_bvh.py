@@ -57,10 +57,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..body_model import JOINT_INDEX, JOINT_NAMES, MAIN_BONE, PART_IDS, PART_NAMES
-from ..errors import InvalidMotionError
-from .pose_and_skin import PART_ORDER, PART_PARENT, Pose, RiggedBody, forward_kinematics, minimal_rotation, pose_joints
-from .read_bvh import BvhClip, read_bvh
+from meshlab_filters.model.body_model import JOINT_INDEX, JOINT_NAMES, MAIN_BONE, PART_IDS, PART_NAMES
+from meshlab_filters.errors import InvalidMotionError
+from meshlab_filters.model.geometry import rotation_between
+from meshlab_filters.synthetic.pose_and_skin import PART_ORDER, PART_PARENT, Pose, RiggedBody, forward_kinematics, pose_joints
+from meshlab_filters.synthetic.read_bvh import BvhClip, read_bvh
 
 log = logging.getLogger(__name__)
 
@@ -429,10 +430,10 @@ def retarget_window(clip: BvhClip, mapping: BvhMapping, body: RiggedBody, *, sta
             raise InvalidMotionError(f"{clip.source}: expected the clip's {a} and {b} points "
                                      f"({mapping.names['joints'][a]}, {mapping.names['joints'][b]}) apart, found them "
                                      f"at the same place; give another mapping with --bvh-mapping FILE")
-        C = minimal_rotation(d_body, d_clip)
+        C = rotation_between(d_body, d_clip)
         WT = W[:, mapping.segments[part]]
         now = posed[b] - posed[a]
-        G[part] = np.stack([minimal_rotation(WT[f] @ d_clip, now[f]) @ WT[f] @ C for f in range(n)])
+        G[part] = np.stack([rotation_between(WT[f] @ d_clip, now[f]) @ WT[f] @ C for f in range(n)])
     ratio = _leg_length({k: g(k) for k in JOINT_NAMES}) / _leg_length(rest)
     slope = floor_slope(clip, mapping, A, start=start, end=float(times[-1]), first=first)
     pelvis = ratio * posed["pelvis"]
@@ -442,7 +443,7 @@ def retarget_window(clip: BvhClip, mapping: BvhMapping, body: RiggedBody, *, sta
     pelvis = pelvis - centre
     poses = [_pose(G, f, pelvis[f] - g("pelvis")) for f in range(n)]
     feet = np.isin(body.labels, [PART_IDS["l_foot"], PART_IDS["r_foot"]])
-    from .pose_and_skin import skin_vertices
+    from meshlab_filters.synthetic.pose_and_skin import skin_vertices
 
     low = min(float(skin_vertices(body.vertices[feet], body.weights[feet], *forward_kinematics(J, p))[:, 1].min())
               for p in poses)
@@ -527,7 +528,7 @@ def _pose(G: dict, f: int, translation) -> Pose:
 @functools.lru_cache(maxsize=8)
 def _window_cached(path: str, sha: str, mapping_path: str | None, mapping_sha: str, body: str, start: float,
                    fps: float, frames: int) -> tuple[RetargetedWindow, BvhMapping]:
-    from .generate_sequence import get_body
+    from meshlab_filters.synthetic.generate_sequence import get_body
 
     clip = _clip_cached(path, sha)
     mapping = resolve_mapping(clip, mapping_path)

@@ -1,0 +1,75 @@
+"""``meshlab-filters track FRAMES_DIR --out OUT``: markerless tracking of a whole sequence.
+
+Segments every frame into the 15 parts, realigns the skeleton to it and
+carries the pose to the next frame (:func:`meshlab_filters.pipeline.track_folder.track_folder`).
+Writes the contract output folder: ``skeletons/``, ``labels/`` (on the input
+files' vertices), ``meshes/``, ``areas.csv``, ``report.json``. Resumable: a
+second run skips finished frames. A frame that fails is recorded and tracking
+continues from its prediction; the exit status stays 0 (1 only when no frame
+could be tracked, 2 when the run cannot start).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+from meshlab_filters.cli.types import failures_summary, frames_summary, int_at_least, progress_wanted
+from meshlab_filters.io.run_folder import RunLayout
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Declare the options of ``meshlab-filters track``."""
+    parser.add_argument("frames_dir", metavar="FRAMES_DIR", help="folder of frames (natural order of file name)")
+    parser.add_argument("--out", required=True, help="output folder (never inside FRAMES_DIR)")
+    add_tracking_arguments(parser)
+
+
+def add_tracking_arguments(parser: argparse.ArgumentParser) -> None:
+    """Declare the options of ``track`` other than its folders (also parsed by ``batch --track-args``).
+
+    Every field of :class:`~meshlab_filters.tracking.track_frame.TrackingOptions` (and of its
+    segmentation and realignment) is an option, its default and help taken from the class
+    (:func:`meshlab_filters.cli.options.add_option_arguments`): ``--max-iterations`` (also
+    spelled ``--iterations``), ``--no-inward-rays``, ``--no-rigid-head``, ...
+    """
+    from meshlab_filters.cli.options import add_option_arguments
+    from meshlab_filters.tracking.options import TrackingOptions
+
+    parser.add_argument("--skeleton", metavar="INIT.json", default=None,
+                        help="skeleton JSON of the first frame (default: automatic initialisation from geodesic bands)")
+    parser.add_argument("--preset", default=None,
+                        help="MLX preset (file or shipped name, e.g. cleanup_then_segment) run on each frame first; "
+                             "labels are still written on the input file's vertices")
+    parser.add_argument("--force", action="store_true", help="redo frames already done")
+    parser.add_argument("--workers", type=int_at_least(1), default=1,
+                        help="processes: with 2 or more, loading, checks and the preset of the next frames run "
+                             "ahead in parallel while tracking stays in frame order (default: %(default)s)")
+    add_option_arguments(parser, TrackingOptions, aliases={"max_iterations": ["--iterations"]})
+
+
+def track_options(args: argparse.Namespace) -> dict:
+    """The keyword arguments of :func:`~meshlab_filters.pipeline.track_folder.track_folder` that the options
+    declared by :func:`add_tracking_arguments` give (folders and progress left out)."""
+    from meshlab_filters.cli.options import options_from_arguments
+    from meshlab_filters.tracking.options import TrackingOptions
+
+    return {"skeleton": args.skeleton, "preset": args.preset, "options": options_from_arguments(args, TrackingOptions),
+            "force": args.force, "workers": args.workers}
+
+
+def run(args) -> int:
+    """Run ``track``: 0 when the run went on to the end (failed frames are recorded in
+    report.json and listed here), 1 when no frame could be tracked."""
+    from meshlab_filters.pipeline.track_folder import track_folder
+
+    summary = track_folder(args.frames_dir, args.out, **track_options(args), progress=progress_wanted(args))
+    out = RunLayout(args.out)
+    log.info("track: %s -> %s (skeletons/, labels/, meshes/, areas.csv)", frames_summary(summary, "tracked"), out.path)
+    for stem, why in summary.failed.items():
+        log.warning("frame %s failed: %s", stem, why)
+    failures = failures_summary(summary, "tracked")
+    if failures:
+        (log.warning if summary.exit_status == 0 else log.error)("track: %s (details in %s)", failures,
+                                                                 out.report_json)
+    return summary.exit_status

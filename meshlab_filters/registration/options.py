@@ -1,0 +1,158 @@
+"""The knobs of the multi-temporal registration (thesis 6.1-6.3): :class:`TemporalRegistrationOptions`.
+
+Kept apart from :mod:`meshlab_filters.registration.register_parts_over_time`
+(which re-exports it), like the options of the other subpackages.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+from meshlab_filters.errors import InvalidParameterError
+from meshlab_filters.model.body_model import PART_NAMES
+from meshlab_filters.options import Options, check_bool, check_choice, check_int, check_names, check_number
+from meshlab_filters.registration.icp import ERRORS, UPDATES, ICPCriteria
+
+__all__ = ["TemporalRegistrationOptions", "LIMB_PARTS"]
+
+#: The long limb segments (for ``twist_only_parts="limbs"``).
+LIMB_PARTS = ("l_upper_arm", "l_lower_arm", "r_upper_arm", "r_lower_arm",
+              "l_upper_leg", "l_lower_leg", "r_upper_leg", "r_lower_leg")
+
+
+@dataclass(frozen=True, repr=False)
+class TemporalRegistrationOptions(Options):
+    """How :func:`~meshlab_filters.registration.register_parts_over_time.register_parts_over_time` registers (6.3).
+
+    The parts of a tracked sequence are registered over time (thesis 6.1-6.3).
+
+    ``record()`` of these options is what a registered folder records (in every
+    skeleton JSON and in ``report.json``) and compares on resume.
+
+    Parameters
+    ----------
+    window : int
+        ``t``, the frames on each side used in eq. 6.4 (``t = 1``: consecutive
+        frames only; default 2: the accumulated error over a 40-frame turn
+        drops by about 90 % against ``t = 1`` on the benchmark heads).
+    feature_percentile : float
+        Curvature features used as ICP source, in (0, 100]: the lowest
+        ``feature_percentile`` percent of eq. 6.1 per part, with one threshold per
+        part over the whole sequence so that the value range is the same in every
+        matched pair; 100 = all the part's vertices (``--feature-percentile`` of
+        ``meshlab-filters register``; ``feature_percentile`` of the pairwise ICP filter).
+    parts : tuple of str or None
+        Parts to register (default None: every part present in frame 1).
+    error : {"normal_weighted", "point_to_point", "point_to_plane"}
+        ICP error (:func:`~meshlab_filters.registration.icp.register_icp`; eq. 6.3 by default).
+    update : {"svd", "point_to_plane", "symmetric"} or None
+        ICP rigid step (None: the default of ``error``).
+    normal_scale : float or None
+        Weight of the normals in the correspondence search of the ICP (None: its default).
+    criteria : ICPCriteria
+        When each ICP stops (``max_iterations``, ``relative_error_change``, ...).
+    max_link_disagreement : float or None
+        Degrees (> 0). Outlier-link rejection: after eq. 6.4 is solved, the
+        registration that disagrees most with the solution of all the others
+        by more than this is dropped (at most one per frame per round, up to
+        ``MAX_REJECTION_ROUNDS`` rounds) and eq. 6.4 solved again; they are
+        listed in ``rejected_links``. A registration over ``k >= 2`` frames
+        starts from the chain of consecutive ones, and also from the
+        skeleton's prediction when it ends farther than this from the chain
+        (the chain may run through one failed link). ``None`` keeps every
+        link that did not diverge (the thesis imposes no such check; without
+        it, windows of 8+ frames of a 9°-per-frame turn break down on the
+        benchmark heads). Frames that no accepted chain connects to frame 1
+        are ``unmeasured``.
+    keep_skeleton_joints : bool
+        Use the skeleton's two joints of each part as its first two markers
+        in every frame (only the virtual marker comes from eq. 6.4), so that
+        the bone direction of the rotation is the tracked one and the
+        registration only decides the rotation about the bone. Default:
+        all three markers from eq. 6.4, as in the thesis.
+    normal_smoothing : int
+        Normal-smoothing iterations before eq. 6.1
+        (:func:`~meshlab_filters.registration.curvature_features.smooth_vertex_normals`);
+        0 = eq. 6.1 as published. Default 20: on visual-hull heads the unsmoothed
+        features are facet creases that do not move with the part (per-step error
+        1.29° against 1.04° on the procedural body, chosen there; 0.83° against
+        0.61° on the MakeHuman body, see ``docs/benchmarks/registration.md``).
+    objective_normal_smoothing : int
+        Normal-smoothing iterations (1-ring averages) of the normals the ICP
+        uses (weights, tangent planes; needs ``faces``); 0 = the given or
+        computed vertex normals. The features always use ``normal_smoothing``.
+        Default 10 (0 before the follow-up of issue 6).
+    refinement_iterations : int
+        After the ICP has converged on the part's features, at most this many
+        further updates with a larger set of the part's vertices as the source
+        (``refinement_percentile``; ``refinement_points`` of
+        :func:`~meshlab_filters.registration.icp.register_icp`). Default 1.
+        ``0`` together with ``objective_normal_smoothing=0`` is the thesis'
+        method (features only, unsmoothed normals), the default before the
+        follow-up of issue 6. Measured on the head of ``turn360`` with ``t = 2``
+        (ground-truth labels and joints), revision 2 → follow-up defaults:
+        per-step error 0.93° → 0.78° (procedural body), 0.51° → 0.47°
+        (MakeHuman); accumulated error at frame 40 0.50° → 0.90° and 1.41° →
+        0.93° (``docs/benchmarks/registration.md``, "Follow-up").
+    refinement_percentile : float
+        The refinement source, in (0, 100]: the lowest ``refinement_percentile``
+        percent of eq. 6.1 per part (same thresholding as ``feature_percentile``;
+        needs ``faces``); 100 = all the part's vertices. Default 50.
+    twist_only_parts : tuple of str
+        Parts registered with :func:`~meshlab_filters.registration.icp.register_twist`:
+        the bone swing and position come from the skeleton and the ICP solves
+        only for the rotation about the bone of the target frame (one degree
+        of freedom). ``"limbs"`` is read as :data:`LIMB_PARTS`. Default: none (every
+        part by the 6-degree-of-freedom ICP, as in the thesis).
+
+    Examples
+    --------
+    >>> TemporalRegistrationOptions(window=1, criteria=ICPCriteria(max_iterations=20))
+    TemporalRegistrationOptions(window=1, criteria=ICPCriteria(max_iterations=20, relative_error_change=0.001, \
+coarse_relative_error_change=None))
+    """
+
+    window: int = 2
+    feature_percentile: float = 20.0
+    parts: tuple | None = None
+    error: str = field(default="normal_weighted", metadata={"choices": ERRORS})
+    update: str | None = field(default=None, metadata={"choices": UPDATES})
+    normal_scale: float | None = None
+    criteria: ICPCriteria = field(default_factory=ICPCriteria)
+    max_link_disagreement: float | None = 10.0
+    keep_skeleton_joints: bool = False
+    normal_smoothing: int = 20
+    objective_normal_smoothing: int = 10
+    refinement_iterations: int = 1
+    refinement_percentile: float = 50.0
+    twist_only_parts: tuple = ()
+
+    @classmethod
+    def from_keywords(cls, options=None, /, **overrides):
+        """:meth:`Options.from_keywords`; ``percentile`` (the name until issue 14) is read as ``feature_percentile``."""
+        if "percentile" in overrides:
+            warnings.warn("percentile= is deprecated; use feature_percentile= (the same knob)", DeprecationWarning,
+                          stacklevel=3)
+            overrides["feature_percentile"] = overrides.pop("percentile")
+        return super().from_keywords(options, **overrides)
+
+    def __post_init__(self):
+        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 - frozen dataclass
+        set_("window", check_int(self, "window", self.window, 1))
+        for name in ("feature_percentile", "refinement_percentile"):
+            set_(name, check_number(self, name, getattr(self, name), 0.0, 100.0, include_low=False))
+        set_("parts", check_names(self, "parts", self.parts, PART_NAMES, allow_none=True))
+        check_choice(self, "error", self.error, ERRORS)
+        check_choice(self, "update", self.update, UPDATES, allow_none=True)
+        set_("normal_scale", check_number(self, "normal_scale", self.normal_scale, 0.0, allow_none=True))
+        if not isinstance(self.criteria, ICPCriteria):
+            raise InvalidParameterError(f"TemporalRegistrationOptions.criteria: expected an ICPCriteria, "
+                                       f"got {type(self.criteria).__name__}")
+        set_("max_link_disagreement", check_number(self, "max_link_disagreement", self.max_link_disagreement, 0.0,
+                                                   include_low=False, allow_none=True))
+        set_("keep_skeleton_joints", check_bool(self, "keep_skeleton_joints", self.keep_skeleton_joints))
+        for name in ("normal_smoothing", "objective_normal_smoothing", "refinement_iterations"):
+            set_(name, check_int(self, name, getattr(self, name), 0))
+        twist = LIMB_PARTS if isinstance(self.twist_only_parts, str) and self.twist_only_parts == "limbs" \
+            else self.twist_only_parts
+        set_("twist_only_parts", check_names(self, "twist_only_parts", twist, PART_NAMES))

@@ -1,0 +1,672 @@
+"""Automatic skeleton initialisation from geodesic-distance bands.
+
+From one well-defined frame (genus 0, limbs apart) and no other input, build
+the 20-joint :class:`~meshlab_filters.skeleton.Skeleton` of the contract body
+model, after Tadano et al. (2007) as used in section 4.1 of the thesis:
+
+1. geodesic distance over the mesh (edge-length Dijkstra on the vertex graph,
+   :class:`~meshlab_filters.model.geodesic.GeodesicSolver`) from a seed ring
+   at the body's central cross-section;
+2. the distances are quantised into bands; the area-weighted centre of mass of
+   each connected component of each band is a node, nodes of adjacent bands
+   are joined: the *unstructured skeleton graph* (a Reeb-graph-like tree,
+   :func:`~meshlab_filters.model.geodesic.geodesic_band_graph`).
+   Loops spanning a few bands (saddles cut by a band) are contracted, always
+   on a genus-0 mesh; a longer loop on a mesh of genus > 0 refuses the frame.
+   Short leaf branches (fingers, heels, bumps, phantom hull volume) are pruned;
+3. the five extremities (leaves of the pruned tree) are told apart by the
+   tree's structure and by intrinsic (geodesic) proportions only — never by
+   an up axis or a unit: the two feet are the pair of leaves cut off from the
+   other three by the longest internal path of the tree (the torso); of the
+   remaining three, the hands are the two leaves farthest apart along the
+   surface, and the head's branch must be clearly the shortest of the three;
+4. the structured skeleton is fitted with the body proportions of
+   :data:`VITRUVIAN_PROPORTIONS` (thesis 3.2): each limb joint is the centre
+   of a level set of geodesic distance from its limb's tip, at a fixed
+   fraction of a length measured on the mesh between tips (so every limb
+   scales itself); the shoulder continues the upper-arm axis, the pelvis and
+   chest follow from the hips and neck.
+
+The central cross-section needs the extremities, so steps 2 and 3 are first
+run on the distance from one extremity (the vertex farthest from the centre of
+mass, whose level sets are cross-sections too); the seed ring is then the
+level set of ``d(head) − d(feet)`` one third of the way from head to feet.
+
+Left/right convention
+---------------------
+``l_``/``r_`` are the *subject's own* left and right (the contract's
+convention). The body's *up* direction is pelvis → neck of the fitted
+skeleton. The *facing* direction is the chest normal — the normal of the plane
+spanned by the up direction and the shoulder line — oriented towards the
+side the feet point to (ankle → toe). The subject's left is then
+``left = up × facing`` (right-handed cross product), whatever the mesh's axes
+or handedness of its coordinate labels; a limb whose shoulder (hip) lies on the
+``left`` side of the other is the left limb. Frames whose feet do not point
+clearly to one side of the body are refused (reason ``"facing_direction"``).
+
+Refusals
+--------
+Whenever the frame does not allow an answer, :class:`SkeletonInitialisationError`
+is raised with a named ``reason`` attribute: ``"too_small"`` (not a body
+mesh), ``"extremity_count"`` (not five extremities: limbs fused to the body
+or to each other), ``"loop"`` (a long loop of the band graph on a mesh of
+genus > 0: touching limbs), ``"ambiguous_extremities"`` (head and hands, or
+feet, cannot be told apart by structure and proportions), ``"fused_limbs"``
+(a mid-limb level set is far wider than a limb), ``"facing_direction"`` (the
+feet do not tell front from back), ``"proportions"`` (geodesic lengths not
+those of a body). The user can then pass a skeleton JSON file instead
+(:func:`~meshlab_filters.skeleton.read_skeleton`).
+
+References
+----------
+.. [1] N. S. Lee, "Structural and Temporal Analysis for Time-Varying-Meshes",
+   Master's thesis, University of Tokyo, 2008, sections 3.2 and 4.1.
+.. [2] R. Tadano, T. Yamasaki, K. Aizawa, "Fast and robust motion tracking for
+   time-varying mesh featuring Reeb-graph-based skeleton fitting and its
+   application to motion retrieval", IEEE ICME 2007, pp. 2010–2013.
+.. [3] W. T. Dempster / R. Drillis & R. Contini, body segment lengths as
+   fractions of stature (via D. A. Winter, "Biomechanics and Motor Control of
+   Human Movement", 2009, fig. 4.1).
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from itertools import combinations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from meshlab_filters.model.body_model import JOINT_INDEX, JOINT_NAMES
+from meshlab_filters.errors import InvalidParameterError, SkeletonInitialisationError
+from meshlab_filters.model.geodesic import GeodesicSolver, geodesic_band_graph
+from meshlab_filters.model.geometry import vertex_areas
+from meshlab_filters.model.topology import unique_edges
+from meshlab_filters.model.skeleton import Skeleton
+from meshlab_filters.model.validation import validate_mesh
+
+log = logging.getLogger(__name__)
+
+#: Extremity names, in the order of :attr:`InitialisationResult.extremities`.
+EXTREMITY_NAMES = ("head_top", "l_hand_tip", "r_hand_tip", "l_toe", "r_toe")
+
+#: Body proportions (thesis 3.2: head ≈ 1/7 of the height, arm span ≈ height,
+#: pelvis about midway between the feet and the neck; segment ratios after
+#: Drillis & Contini). They are *intrinsic*: each is a fraction of a geodesic
+#: length measured on the mesh between extremity tips, so no unit or axis is
+#: assumed and each limb scales itself:
+#:
+#: * arm span ``S_arm`` = geodesic hand tip → hand tip / 2 (tip to sternum);
+#: * leg span ``S_leg`` = geodesic toe → toe / 2 (toe tip to crotch);
+#: * head span ``S_head`` = geodesic head tip → nearer toe − ``S_leg``.
+#:
+#: A joint is the centre of the level set of geodesic distance from its limb's
+#: tip at ``fraction × span`` (e.g. the elbow at 0.55 of the way from finger
+#: tip to sternum). The interior lengths (neck → chest → pelvis) stay
+#: flexible: ``chest`` is the neck → chest fraction of neck → pelvis, the
+#: pelvis sits a little above the hips' mid-point. ``height_*`` convert the
+#: spans to a body-height estimate. The values were checked on the procedural
+#: (Vitruvian) and MakeHuman synthetic bodies (docs/benchmarks/skeleton_init.md).
+VITRUVIAN_PROPORTIONS = {
+    "head_top": 0.115, "neck": 0.32,                                  # of S_head
+    "hand_tip": 0.11, "wrist": 0.25, "elbow": 0.55, "shoulder": 0.88,    # of S_arm
+    "toe": 0.072, "ankle": 0.248, "knee": 0.63, "hip": 1.075,           # of S_leg
+    # the shoulder continues the upper-arm axis through the level-set centre
+    # at this fraction (the level set around the shoulder is skewed by the
+    # torso beside it); the hip is the level-set centre itself
+    "shoulder_axis": 0.70, "hip_axis": 1.075,
+    "chest": 0.32,
+    "spine_behind_centre": 0.012,  # neck and chest sit behind the cross-section centre (fraction of H)
+    "pelvis_above_hips": 0.017,   # fraction of the height
+    "height_per_head_foot": 1.11,  # geodesic head tip -> toe tip / height
+    "height_per_foot_foot": 1.03,  # geodesic toe tip -> toe tip / height
+}
+
+
+def _refuse(reason: str, message: str):
+    exc = SkeletonInitialisationError(f"cannot initialise the skeleton ({reason}): {message}; "
+                                      "pass a skeleton JSON file instead")
+    exc.reason = reason
+    raise exc
+
+
+# ---------------------------------------------------------------------------
+@dataclass(eq=False, repr=False)
+class InitialisationResult:
+    """Outcome of :func:`initialise_skeleton`.
+
+    Attributes
+    ----------
+    skeleton : Skeleton
+        The fitted 20-joint skeleton, in the unit and frame of the mesh.
+    graph : networkx.Graph
+        The unstructured skeleton graph (pruned tree) of the bands from the
+        central cross-section. Nodes carry ``position`` (3,) (area-weighted
+        centre of the band component), ``band``, ``n_vertices``, ``area``,
+        ``dmax`` (largest geodesic distance from the seed ring in the node),
+        ``far_vertex`` (input vertex index where it is reached) and ``role``
+        (the extremity name for the five leaves, ``""`` otherwise); edges
+        carry ``length`` (between node positions).
+    extremities : dict of str to int
+        Mesh vertex index of each extremity tip (keys :data:`EXTREMITY_NAMES`).
+    extremity_positions : dict of str to (3,) ndarray
+    n_bands : int
+        Number of distance bands actually used.
+    band_width : float
+        Width of one band, in mesh units.
+    seed_vertices : (k,) ndarray of int64
+        The central cross-section ring the distances start from.
+    body_height : float
+        Height estimated from the geodesic head → toe and toe → toe lengths
+        (mesh units).
+    up, facing, left : (3,) ndarray of float64
+        Unit vectors of the body frame (see the module's left/right convention).
+    genus : int
+        Genus of the component used (Euler characteristic).
+    n_vertices_ignored : int
+        Vertices outside the largest connected component (not used).
+    """
+
+    skeleton: Skeleton
+    graph: object
+    extremities: dict
+    extremity_positions: dict
+    n_bands: int
+    band_width: float
+    seed_vertices: np.ndarray
+    body_height: float
+    up: np.ndarray
+    facing: np.ndarray
+    left: np.ndarray
+    genus: int
+    n_vertices_ignored: int = 0
+    pruned_branches: int = 0
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def joints(self) -> dict:
+        """Joint name → position (3,) of the fitted skeleton."""
+        return {n: self.skeleton.joints[i].copy() for i, n in enumerate(JOINT_NAMES)}
+
+    def __repr__(self) -> str:
+        return (f"<InitialisationResult height≈{self.body_height:.4g}, graph {self.graph.number_of_nodes()} nodes/"
+                f"{self.graph.number_of_edges()} edges, extremities "
+                + ", ".join(f"{k}=v{v}" for k, v in self.extremities.items())
+                + f", {self.n_bands} bands of width {self.band_width:.3g}, seed ring {len(self.seed_vertices)} vertices,"
+                f" genus {self.genus}, {self.pruned_branches} short branches pruned>")
+
+
+# ---------------------------------------------------------------------------
+# mesh graph helpers
+def _genus(n_vertices, edges, edge_face_counts, n_faces) -> int:
+    """Genus from the Euler characteristic, counting boundary loops."""
+    boundary = edges[edge_face_counts == 1]
+    n_loops = 0
+    if len(boundary):
+        nb = sp.coo_matrix((np.ones(len(boundary)), (boundary[:, 0], boundary[:, 1])), shape=(n_vertices, n_vertices))
+        used = np.unique(boundary)
+        _, lab = connected_components(nb, directed=False)
+        n_loops = len(np.unique(lab[used]))
+    chi = n_vertices - len(edges) + n_faces
+    return max(0, int(round((2 - n_loops - chi) / 2)))
+
+
+def _merge_nodes(G, nodes):
+    nodes = list(nodes)
+    keep = nodes[0]
+    ar = np.array([G.nodes[u]["area"] for u in nodes])
+    pos = np.array([G.nodes[u]["position"] for u in nodes])
+    w = ar if ar.sum() > 0 else np.ones(len(nodes))
+    d = G.nodes[keep]
+    far = max(nodes, key=lambda u: G.nodes[u]["dmax"])
+    d.update(position=(pos * w[:, None]).sum(0) / w.sum(), area=float(ar.sum()),
+             n_vertices=int(sum(G.nodes[u]["n_vertices"] for u in nodes)),
+             band=int(min(G.nodes[u]["band"] for u in nodes)),
+             band_hi=int(max(G.nodes[u].get("band_hi", G.nodes[u]["band"]) for u in nodes)), dmax=G.nodes[far]["dmax"],
+             far_vertex=G.nodes[far]["far_vertex"],
+             members=[m for u in nodes for m in G.nodes[u]["members"]])
+    for u in nodes[1:]:
+        for nb in list(G.neighbors(u)):
+            if nb not in nodes:
+                G.add_edge(keep, nb)
+        G.remove_node(u)
+    return keep
+
+
+def _remove_small_loops(G, loop_tolerance: int, genus: int):
+    """Contract cycles spanning few bands (noise); refuse on a real loop (genus > 0)."""
+    import networkx as nx
+
+    while True:
+        cycles = nx.cycle_basis(G)
+        if not cycles:
+            return
+        cycles.sort(key=len)
+        cyc = cycles[0]
+        span = max(G.nodes[u].get("band_hi", G.nodes[u]["band"]) for u in cyc) - min(G.nodes[u]["band"] for u in cyc)
+        # a genus-0 surface has a tree as Reeb graph: its loops are all
+        # discretisation noise (saddles inside one band) and are contracted
+        if span > loop_tolerance and genus > 0:
+            pos = np.array([G.nodes[u]["position"] for u in cyc])
+            _refuse("loop", f"the band graph has a loop over {span} bands (around {np.round(pos.mean(0), 4).tolist()}); "
+                    f"mesh genus {genus}: limbs touching each other or the body (fused hands, legs together)")
+        _merge_nodes(G, cyc)
+
+
+def _branch_from_leaf(G, leaf, root):
+    """Nodes from ``leaf`` up to (excluding) the first node of degree ≥ 3 or the root."""
+    path = [leaf]
+    prev, cur = None, leaf
+    while True:
+        nbs = [u for u in G.neighbors(cur) if u != prev]
+        if len(nbs) != 1:
+            return path, None
+        nxt = nbs[0]
+        if G.degree(nxt) >= 3 or nxt == root:
+            return path, nxt
+        path.append(nxt)
+        prev, cur = cur, nxt
+
+
+def _prune(G, root, min_length: float, width: float, min_tip_distance: float = 0.0) -> int:
+    """Remove leaf branches shorter than ``min_length`` (geodesic), shortest first.
+
+    A leaf whose tip is nearer the seed than ``min_tip_distance`` is no
+    extremity either (a bump or phantom hull volume on the torso). Each round
+    removes, at every junction, the shortest short branches that leave the
+    junction at least two other neighbours (so a branch that becomes part of
+    a longer one once its sibling is gone is judged again next round).
+    """
+    n_pruned = 0
+    while True:
+        short = {}
+        for leaf in [u for u in G.nodes if G.degree(u) == 1 and u != root]:
+            path, junction = _branch_from_leaf(G, leaf, root)
+            if junction is None:
+                continue
+            # the branch's own extent (a piece hanging on a long edge that
+            # skips bands is short even if its junction is far below it)
+            start = min(G.nodes[u]["band"] for u in path)
+            length = G.nodes[leaf]["dmax"] - max(start - 1, G.nodes[junction]["band"]) * width
+            if G.nodes[leaf]["dmax"] < min_tip_distance:
+                length = -1.0
+            if length < min_length:
+                short.setdefault(junction, []).append((length, path))
+        removed = 0
+        for junction, branches in short.items():
+            branches.sort(key=lambda b: b[0])
+            for _, path in branches[:max(0, G.degree(junction) - 2)]:
+                G.remove_nodes_from(path)
+                removed += 1
+        if not removed:
+            # only junctions of degree 2 left with a short branch: remove the shortest one
+            cand = [b for bs in short.values() for b in bs]
+            if not cand:
+                return n_pruned
+            G.remove_nodes_from(min(cand, key=lambda b: b[0])[1])
+            removed = 1
+        n_pruned += removed
+
+
+def _tree_graph(vertices, edges, areas, dist, width, root_vertex, loop_tolerance, prune_length, genus,
+                min_tip_distance=0.0):
+    G, comp = geodesic_band_graph(vertices, edges, areas, dist, width)
+    root = int(comp[root_vertex])
+    _remove_small_loops(G, loop_tolerance, genus)
+    # the root may have been merged into another node
+    for u in G.nodes:
+        if comp[root_vertex] in G.nodes[u]["members"]:
+            root = u
+    n_pruned = _prune(G, root, prune_length, width, min_tip_distance)
+    for a, b in G.edges:
+        G.edges[a, b]["length"] = float(np.linalg.norm(G.nodes[a]["position"] - G.nodes[b]["position"]))
+    leaves = [u for u in G.nodes if G.degree(u) == 1 and u != root]
+    return G, root, leaves, n_pruned
+
+
+# ---------------------------------------------------------------------------
+def _classify(G, leaves, tip_vertices, tip_dist):
+    """Return indices into ``leaves`` as (head, hand_a, hand_b, foot_a, foot_b)."""
+    import networkx as nx
+
+    paths = {}
+
+    def path(a, b):
+        if (a, b) not in paths:
+            paths[(a, b)] = nx.shortest_path(G, a, b, weight="length")
+            paths[(b, a)] = paths[(a, b)][::-1]
+        return paths[(a, b)]
+
+    best = None
+    for i, j in combinations(range(5), 2):
+        rest = [k for k in range(5) if k not in (i, j)]
+        s_pair = set(path(leaves[i], leaves[j]))
+        s_rest = set(path(leaves[rest[0]], leaves[rest[1]])) | set(path(leaves[rest[0]], leaves[rest[2]]))
+        if s_pair & s_rest:
+            continue
+        p = path(leaves[i], leaves[rest[0]])
+        a = max(k for k, u in enumerate(p) if u in s_pair)
+        b = min(k for k, u in enumerate(p) if u in s_rest)
+        bridge = sum(G.edges[p[k], p[k + 1]]["length"] for k in range(a, b))
+        if best is None or bridge > best[0]:
+            best = (bridge, (i, j), rest)
+    if best is None or best[0] <= 0:
+        _refuse("ambiguous_extremities", "the graph has no torso: no path separates two extremities (feet) from the other three")
+    (fa, fb), upper = best[1], best[2]
+    # hands: the two upper extremities farthest apart along the surface
+    pair_d = {(a, b): tip_dist[a][tip_vertices[b]] for a, b in combinations(upper, 2)}
+    ha, hb = max(pair_d, key=pair_d.get)
+    head = [k for k in upper if k not in (ha, hb)][0]
+    # proportions: the branch of each upper extremity off the path joining the
+    # other two (a Gromov product of geodesic distances); the head's (≈ head +
+    # neck) must be clearly shorter than an arm's
+    def branch(c, a, b):
+        return 0.5 * (tip_dist[c][tip_vertices[a]] + tip_dist[c][tip_vertices[b]] - tip_dist[a][tip_vertices[b]])
+
+    head_branch = branch(head, ha, hb)
+    arm_branch = min(branch(ha, head, hb), branch(hb, head, ha))
+    if not head_branch < 0.8 * arm_branch:
+        _refuse("ambiguous_extremities", f"head and hands cannot be told apart: the head's branch ({head_branch:.4g}) is "
+                f"not clearly shorter than the arms' ({arm_branch:.4g})")
+    return head, ha, hb, fa, fb
+
+
+def _unit(v):
+    n = np.linalg.norm(v)
+    return v / n if n > 0 else v
+
+
+# ---------------------------------------------------------------------------
+def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: float = 2.0,
+                        prune_fraction: float = 0.1, extremity_fraction: float = 0.35, loop_tolerance: int = 3,
+                        seed_fraction: float = 0.33, max_limb_radius: float = 0.08, proportions: dict | None = None) -> InitialisationResult:
+    """Fit the 20-joint skeleton to one well-defined frame from geodesic bands.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+        Mesh vertices, any unit, any orientation.
+    faces : (m, 3) array_like of int
+        Triangles. Only the largest connected component is used.
+    n_bands : int
+        Number of geodesic-distance bands between the seed ring and the
+        farthest vertex (the band width is never below ``min_band_width``
+        mean edge lengths).
+    min_band_width : float
+        Smallest band width, in multiples of the mean edge length, so that
+        each band is a connected ring of the mesh.
+    prune_fraction : float
+        Leaf branches shorter than this fraction of the largest geodesic
+        distance from the seed (fingers, heels, bumps) are pruned.
+    extremity_fraction : float
+        A leaf whose tip is nearer the seed than this fraction of the largest
+        geodesic distance is a bump or phantom hull volume, not an extremity.
+    loop_tolerance : int
+        Loops of the band graph spanning at most this many bands are noise and
+        contracted; a longer loop refuses the frame (reason ``"loop"``).
+    seed_fraction : float
+        Position of the central cross-section along the geodesic head → foot
+        distance (fraction from the head).
+    max_limb_radius : float
+        Largest RMS radius of the level set at a wrist, elbow, knee or ankle,
+        as a fraction of the body height; a wider one means the limb touches
+        something (reason ``"fused_limbs"``).
+    proportions : dict, optional
+        Overrides of :data:`VITRUVIAN_PROPORTIONS`.
+
+    Returns
+    -------
+    InitialisationResult
+        The skeleton, the unstructured graph, the extremities and the band
+        parameters.
+
+    Raises
+    ------
+    InvalidMeshError
+        Bad arrays.
+    SkeletonInitialisationError
+        The frame does not allow an answer; ``exc.reason`` names why
+        (``"too_small"``, ``"extremity_count"``, ``"loop"``,
+        ``"ambiguous_extremities"``, ``"fused_limbs"``, ``"facing_direction"``,
+        ``"proportions"``; see the module docstring).
+
+    Notes
+    -----
+    Left/right convention: ``left = up × facing`` with up = pelvis → neck and
+    facing = the chest normal oriented towards the toes (see the module
+    docstring). Nothing depends on the mesh's axes or unit.
+
+    References
+    ----------
+    .. [1] N. S. Lee, thesis (2008), sections 3.2 and 4.1.
+    .. [2] R. Tadano et al., ICME 2007 (geodesic-distance skeleton extraction).
+    """
+    import time
+
+    t0 = time.perf_counter()
+    timings = {}
+    P = dict(VITRUVIAN_PROPORTIONS)
+    if proportions:
+        unknown = set(proportions) - set(P)
+        if unknown:
+            raise InvalidParameterError(f"unknown proportion(s) {sorted(unknown)}; expected some of {sorted(P)}")
+        P.update(proportions)
+    if n_bands < 8:
+        raise InvalidParameterError(f"expected n_bands >= 8, got {n_bands}")
+    v_all, f_all = validate_mesh(vertices, faces, name="frame")
+    if len(f_all) < 100:
+        _refuse("too_small", f"expected a body mesh, found only {len(f_all)} faces")
+
+    # -- largest connected component -------------------------------------
+    e_all, c_all = unique_edges(f_all, len(v_all), return_counts=True)
+    geo_all = GeodesicSolver(v_all, edges=e_all)
+    n_comp, lab = connected_components(geo_all.graph, directed=False)
+    keep_label = np.argmax(np.bincount(lab))
+    keep = lab == keep_label
+    ignored = int((~keep).sum())
+    if ignored:
+        log.info("initialise_skeleton: ignoring %d vertices outside the largest of %d components", ignored, n_comp)
+    old_to_new = -np.ones(len(v_all), np.int64)
+    old_to_new[keep] = np.arange(int(keep.sum()))
+    v = v_all[keep]
+    f = old_to_new[f_all[keep[f_all].all(axis=1)]]
+    if len(f) < 100:
+        _refuse("too_small", f"the largest connected component has only {len(f)} faces")
+    if n_comp == 1 and len(v) == len(v_all):
+        edges, counts, geo = e_all, c_all, geo_all
+    else:
+        edges, counts = unique_edges(f, len(v), return_counts=True)
+        geo = GeodesicSolver(v, edges=edges)
+    lengths = geo.edge_lengths
+    areas = vertex_areas(v, f)
+    genus = _genus(len(v), edges, counts, len(f))
+    width_floor = min_band_width * float(lengths.mean())
+    timings["graph"] = time.perf_counter() - t0
+
+    # -- pass 1: from one extremity tip (the vertex farthest from the centre),
+    # whose level sets are cross-sections everywhere, to find and name the
+    # extremities. From a raised hand the head can look like a bump beside the
+    # shoulder: then the other end of the body's geodesic diameter is tried.
+    centroid = (v * areas[:, None]).sum(0) / areas.sum()
+    s0 = int(np.argmin(np.linalg.norm(v - centroid, axis=1)))
+    first_tip = int(np.argmax(geo.compute_distance(s0)))
+    attempts = []
+    for _attempt in range(2):
+        d0 = geo.compute_distance(first_tip)
+        width1 = max(d0.max() / n_bands, width_floor)
+        G1, root1, leaves1, _ = _tree_graph(v, edges, areas, d0, width1, first_tip, loop_tolerance,
+                                            0.5 * prune_fraction * d0.max(), genus, extremity_fraction * d0.max())
+        G1.nodes[root1]["far_vertex"] = first_tip
+        leaves1 = [root1] + leaves1
+        attempts.append([np.round(v[G1.nodes[u]["far_vertex"]], 4).tolist() for u in leaves1])
+        if len(leaves1) == 5:
+            break
+        first_tip = int(np.argmax(d0))
+    else:
+        _refuse("extremity_count", f"found {len(attempts[0])} extremities, expected 5 (head, two hands, two feet); "
+                f"tips at {attempts[0]} (and {len(attempts[1])} from the other end of the body: {attempts[1]})")
+    tips = [G1.nodes[u]["far_vertex"] for u in leaves1]
+    tip_dist = geo.compute_distance_per_source(tips)
+    head_i, ha, hb, fa, fb = _classify(G1, leaves1, tips, tip_dist)
+    timings["pass1"] = time.perf_counter() - t0
+
+    # -- pass 2: central cross-section ring, then the final band graph --------
+    d_head = tip_dist[head_i]
+    d_feet = np.minimum(tip_dist[fa], tip_dist[fb])
+    L_hf = float(min(d_head[tips[fa]], d_head[tips[fb]]))
+    g = d_head - d_feet
+    c = (2.0 * seed_fraction - 1.0) * L_hf
+    ring_width = max(2.0 * width_floor, 0.02 * L_hf)
+    ring = np.flatnonzero(np.abs(g - c) <= ring_width / 2)
+    if len(ring) == 0:
+        _refuse("too_small", "no central cross-section found between head and feet")
+    # keep the largest connected piece of the ring
+    sub = geo.graph[ring][:, ring]
+    _, rl = connected_components(sub, directed=False)
+    ring = ring[rl == np.argmax(np.bincount(rl))]
+    d = geo.compute_distance(ring)
+    width = max(d.max() / n_bands, width_floor)
+    G, root, leaves, n_pruned = _tree_graph(v, edges, areas, d, width, int(ring[0]), loop_tolerance,
+                                            prune_fraction * d.max(), genus, extremity_fraction * d.max())
+    if len(leaves) != 5:
+        pos = [np.round(v[G.nodes[u]["far_vertex"]], 4).tolist() for u in leaves]
+        _refuse("extremity_count", f"found {len(leaves)} extremities from the central cross-section, expected 5; tips at {pos}")
+    order = [head_i, ha, hb, fa, fb]
+    # name the final leaves by the nearest pass-1 tip (geodesic)
+    names = {}
+    for u in leaves:
+        fv = G.nodes[u]["far_vertex"]
+        k = int(np.argmin([tip_dist[o][fv] for o in order]))
+        if k in names.values():
+            _refuse("ambiguous_extremities", "two branches of the final graph end at the same extremity")
+        names[u] = k
+    by_role = {order[k]: u for u, k in names.items()}  # pass-1 index -> final leaf
+    timings["pass2"] = time.perf_counter() - t0
+
+    # the tips of the final graph's leaves (farthest from the central ring)
+    # are the limbs' axial ends; re-measure from those that moved
+    moved = [k for k in range(5) if G.nodes[by_role[k]]["far_vertex"] != tips[k]]
+    if moved:
+        tips = [G.nodes[by_role[k]]["far_vertex"] for k in range(5)]
+        tip_dist = tip_dist.copy()
+        tip_dist[moved] = geo.compute_distance_per_source([tips[k] for k in moved])
+        L_hf = float(min(tip_dist[head_i][tips[fa]], tip_dist[head_i][tips[fb]]))
+
+    # -- fit the structured skeleton ----------------------------------------
+    tip_v = {k: tips[k] for k in (head_i, ha, hb, fa, fb)}
+    L_ff = float(tip_dist[fa][tips[fb]])
+    L_hh = float(tip_dist[ha][tips[hb]])
+    span = {"arm": 0.5 * L_hh, "leg": 0.5 * L_ff, "head": L_hf - 0.5 * L_ff}
+    H = 0.5 * (L_hf / P["height_per_head_foot"] + L_ff / P["height_per_foot_foot"])
+    if not (0.3 * H < span["head"] < 0.9 * H and 0.25 * H < span["arm"] < 0.8 * H):
+        _refuse("proportions", f"the geodesic spans (head {span['head']:.4g}, arm {span['arm']:.4g}, leg {span['leg']:.4g}) "
+                f"are not those of a body about {H:.4g} tall")
+    half_width = max(0.5 * width, float(lengths.mean()))
+
+    spread = {}  # RMS radius of each level set used
+
+    def ring_centroid(k, s, other=None):
+        """Centre of the level set at geodesic distance ``s`` from tip ``k``."""
+        dk = tip_dist[k]
+        mask = np.ones(len(v), bool) if other is None else dk <= tip_dist[other]
+        for grow in (1.0, 2.0, 4.0):
+            sel = mask & (np.abs(dk - s) <= grow * half_width)
+            if sel.sum() >= 3:
+                w = areas[sel]
+                c = (v[sel] * w[:, None]).sum(0) / w.sum()
+                spread[(k, round(s, 12))] = float(np.sqrt((w * ((v[sel] - c) ** 2).sum(1)).sum() / w.sum()))
+                return c
+        return v[tip_v[k]]
+
+    def limb(k, other, names, which):
+        pts = [ring_centroid(k, P[n] * span[which], other) for n in names[:3]]
+        # the root joint (shoulder, hip) continues the limb's upper axis: the
+        # level set around a limb root is skewed by the torso beside it
+        a = ring_centroid(k, P[names[3] + "_axis"] * span[which], other)
+        u = _unit(a - pts[2])
+        pts.append(a + u * (P[names[3]] - P[names[3] + "_axis"]) * span[which])
+        return pts
+
+    arm_names = ("hand_tip", "wrist", "elbow", "shoulder")
+    leg_names = ("toe", "ankle", "knee", "hip")
+    arms = [limb(ha, hb, arm_names, "arm"), limb(hb, ha, arm_names, "arm")]
+    legs = [limb(fa, fb, leg_names, "leg"), limb(fb, fa, leg_names, "leg")]
+    # limbs apart: the level set at a mid-limb joint is one limb's cross-section
+    limb_radii = {}
+    for k, which, mid_joints in ((ha, "arm", ("wrist", "elbow")), (hb, "arm", ("wrist", "elbow")),
+                                 (fa, "leg", ("ankle", "knee")), (fb, "leg", ("ankle", "knee"))):
+        for n in mid_joints:
+            limb_radii[(k, n)] = spread.get((k, round(P[n] * span[which], 12)), 0.0) / H
+    worst = max(limb_radii, key=limb_radii.get)
+    log.debug("initialise_skeleton: mid-limb level-set radii / H: %s", {f"{k}:{n}": round(r, 4) for (k, n), r in limb_radii.items()})
+    if limb_radii[worst] > max_limb_radius:
+        _refuse("fused_limbs", f"the level set at a {worst[1]} is {limb_radii[worst]:.3f} × the height across "
+                f"(more than {max_limb_radius:g}): that limb touches the body or another limb")
+    head_top = ring_centroid(head_i, P["head_top"] * span["head"])
+    neck = ring_centroid(head_i, P["neck"] * span["head"])
+    hip_mid = 0.5 * (legs[0][3] + legs[1][3])
+    # the interior joints: pelvis above the hips' mid-point, chest on the
+    # neck -> pelvis line (both interior lengths stay flexible)
+    up = _unit(neck - hip_mid)
+    pelvis = hip_mid + up * P["pelvis_above_hips"] * H
+    chest = neck + P["chest"] * (pelvis - neck)
+    up = _unit(neck - pelvis)
+    # -- left / right from the facing direction -------------------------------
+    foot_dirs = [lg[0] - lg[1] for lg in legs]  # ankle -> toe
+    fwd = np.mean([fd - up * (fd @ up) for fd in foot_dirs], axis=0)
+    shoulder_line = arms[0][3] - arms[1][3]
+    normal = _unit(np.cross(up, shoulder_line))
+    if np.linalg.norm(fwd) < 0.25 * (P["ankle"] - P["toe"]) * span["leg"] or abs(normal @ _unit(fwd)) < 0.3:
+        _refuse("facing_direction", "the feet do not point clearly to the front or back of the body, "
+                "so left and right cannot be told")
+    facing = normal if normal @ fwd > 0 else -normal
+    left = _unit(np.cross(up, facing))
+    # the spine runs along the back of the neck and chest
+    neck = neck - facing * P["spine_behind_centre"] * H
+    chest = chest - facing * P["spine_behind_centre"] * H
+    if (arms[0][3] - arms[1][3]) @ left < 0:
+        arms = arms[::-1]
+        ha, hb = hb, ha
+    if (legs[0][3] - legs[1][3]) @ left < 0:
+        legs = legs[::-1]
+        fa, fb = fb, fa
+
+    J = np.zeros((20, 3))
+    J[JOINT_INDEX["head_top"]] = head_top
+    J[JOINT_INDEX["neck"]] = neck
+    J[JOINT_INDEX["chest"]] = chest
+    J[JOINT_INDEX["pelvis"]] = pelvis
+    for side, pts in zip("lr", arms):
+        for name, p in zip(arm_names, pts):
+            J[JOINT_INDEX[f"{side}_{name}"]] = p
+    for side, pts in zip("lr", legs):
+        for name, p in zip(leg_names, pts):
+            J[JOINT_INDEX[f"{side}_{name}"]] = p
+    try:
+        skeleton = Skeleton(J)
+    except Exception as exc:  # zero-length bone etc.
+        _refuse("proportions", f"the fitted skeleton is degenerate: {exc}")
+
+    roles = dict(zip([ha, hb, fa, fb, head_i], ["l_hand_tip", "r_hand_tip", "l_toe", "r_toe", "head_top"]))
+    for u in G.nodes:
+        G.nodes[u]["role"] = ""
+        G.nodes[u].pop("members", None)
+    for u, k in names.items():
+        G.nodes[u]["role"] = roles[order[k]]
+    old_index = np.flatnonzero(keep)
+    for u in G.nodes:  # vertex indices of the input mesh
+        G.nodes[u]["far_vertex"] = int(old_index[G.nodes[u]["far_vertex"]])
+        G.nodes[u].pop("band_hi", None)
+    extremities = {}
+    for u, k in names.items():
+        extremities[roles[order[k]]] = G.nodes[u]["far_vertex"]
+    extremities = {n: extremities[n] for n in EXTREMITY_NAMES}
+    timings["total"] = time.perf_counter() - t0
+    log.debug("initialise_skeleton timings: %s", timings)
+    return InitialisationResult(
+        skeleton=skeleton, graph=G, extremities=extremities,
+        extremity_positions={n: v_all[i].copy() for n, i in extremities.items()},
+        n_bands=int(np.ceil(d.max() / width)), band_width=float(width), seed_vertices=old_index[ring],
+        body_height=float(H), up=up, facing=facing, left=left, genus=genus, n_vertices_ignored=ignored,
+        pruned_branches=n_pruned, timings=timings)

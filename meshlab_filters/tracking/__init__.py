@@ -1,0 +1,20 @@
+"""Markerless tracking of one frame: segmentation and realignment until they agree (thesis Fig. 4.9).
+
+- :mod:`~.track_frame`: the per-frame recursion (4.2-4.3) and the
+  :class:`SequenceTracker` that carries the skeleton from frame to frame; the
+  function is ``track_frame.track_frame`` (the name here is the module);
+- :mod:`~.options`: :class:`TrackingOptions` (it holds the segmentation and
+  realignment options).
+
+Arrays only: :mod:`meshlab_filters.model`, :mod:`~meshlab_filters.skeleton`
+and :mod:`~meshlab_filters.segmentation`, never pymeshlab; the folder run is
+:mod:`meshlab_filters.pipeline.track_folder`. The names below are read from
+their modules on first use.
+"""
+from meshlab_filters._lazy import lazy_exports
+
+__getattr__, __dir__, __all__ = lazy_exports(__name__, {
+    "track_frame": "track_frame",
+    "TrackingOptions": "options",
+    **dict.fromkeys(["FrameTrackingResult", "SequenceTracker", "fused_extremities"], "track_frame"),
+})

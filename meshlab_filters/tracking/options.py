@@ -1,0 +1,134 @@
+"""The knobs of tracking (thesis chapter 4, Fig. 4.9): :class:`TrackingOptions`.
+
+Kept apart from :mod:`meshlab_filters.tracking.track_frame` (which re-exports
+it) so that the command line can declare its options without importing the
+algorithms and scipy.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from meshlab_filters.errors import InvalidParameterError
+from meshlab_filters.options import Options, check_bool, check_choice, check_int, check_number
+from meshlab_filters.segmentation.options import SegmentationOptions
+from meshlab_filters.skeleton.options import RealignmentOptions
+from meshlab_filters.skeleton.predict_motion import PREDICTORS
+
+__all__ = ["TrackingOptions"]
+
+
+def _tracking_realignment() -> RealignmentOptions:
+    """The realignment of tracking: :class:`RealignmentOptions` with the head fit and the anatomical limits on."""
+    return RealignmentOptions(rigid_head=True, anatomical_limits=True)
+
+
+@dataclass(frozen=True, repr=False)
+class TrackingOptions(Options):
+    """How a sequence is tracked: the recursion of each frame (thesis Fig. 4.9) and the sequence's switches.
+
+    :func:`~meshlab_filters.tracking.track_frame.track_frame` reads the recursion's fields; ``predictor``, ``color`` and
+    ``hold_second_frame`` are the sequence's (:class:`~meshlab_filters.tracking.track_frame.SequenceTracker`,
+    :func:`meshlab_filters.pipeline.track_folder.track_folder`). ``record()`` of
+    these options is what a tracked folder records in ``report.json`` and compares
+    on resume. Keyword overrides (``track_frame(..., inward_cosine=0.5)``,
+    ``SequenceTracker(rigid_head=False)``) reach the fields of ``segmentation``
+    and ``realignment`` by name.
+
+    Parameters
+    ----------
+    predictor : {"previous", "linear", "bezier"}
+        Motion predictor for the next frame's starting skeleton (:mod:`~meshlab_filters.skeleton.predict_motion`).
+    max_iterations : int
+        Largest number of realignments per frame.
+    tolerance : float
+        Stop when no joint moves more than this fraction of body height (>= 0; 0: run
+        every realignment of the budget).
+    color : bool
+        Colour refinement of part boundaries (thesis 4.2.4) with histograms learnt
+        from the tracked frames (needs vertex colours).
+    realign : bool
+        Realign the skeleton to each segmentation (off: segment once with the starting skeleton).
+    fused_iterations : int
+        When limbs are fused (a fused region other than the two legs at the
+        crotch), at most this many realignments run: the segments of fused limbs
+        are unreliable, the motion prediction less so.
+    fused_max_correction : float
+        When limbs are fused, no joint moves farther than this fraction of body
+        height from the starting skeleton (> 0; ``inf``: no limit).
+    hold_second_frame : bool
+        Apply ``fused_iterations`` and ``fused_max_correction`` to the second frame
+        too. Off by default: its start is only the first frame's pose (no motion to
+        predict from yet), so a fast limb is far from its start and a false "fused"
+        call from that start would hold it there.
+    realignment_inward_cosine : float
+        Inward cone of the segmentations made during the recursion, in [-1, 1] (0:
+        the thesis's half-space; 0.35: a cone of half-angle ≈ 70°). The half-space
+        lets the trunk and thigh surface next to a hand or forearm pressed against
+        them pull the limb's bones off (MakeHuman ``touch``: wrists 5-7% of height
+        off), a narrow cone (>= 0.45) lets a limb lying against the trunk sink into
+        it over the realignments. The final segmentation uses ``segmentation``
+        (cone 0.65 by default) and keeps the fused regions the recursion found.
+    follow_fused_extremities : bool
+        Hands and feet whose segment touches a part they are not joined to
+        (:func:`~meshlab_filters.tracking.track_frame.fused_extremities`) keep their reference angle to the forearm
+        or lower leg during realignment instead of aiming at their segment.
+        Off by default: on MakeHuman ``touch`` it lowers the worst joint error
+        from 11.5% to 6.8% of height but costs 0.1-0.2 point of accuracy
+        (docs/benchmarks/segmentation.md).
+    aim_at_rings : bool
+        Upper arms and forearms aim at their border ring with the next segment
+        (``edges`` of :func:`~meshlab_filters.skeleton.realign_to_segmentation.realign_skeleton`)
+        when the ring can be trusted (the arm fused with nothing and not lying against
+        the trunk or a leg: ``track_frame.trusted_ring_parts``).
+    fused_limb_skeletons : bool
+        When limbs are fused, re-extract the skeletons of the touching limbs
+        from geodesic bands (thesis 4.3.1,
+        :func:`~meshlab_filters.skeleton.extract_fused_limb_skeletons.fused_limb_skeletons`,
+        with frame 1's trunk surface) after each realignment. Off by default:
+        on ``touch`` it does not beat the realignment (docs/benchmarks/fused_limb_skeletons.md).
+    segmentation : SegmentationOptions
+        The final segmentation of each frame (and, with ``realignment_inward_cosine``
+        as its cone, the recursion's).
+    realignment : RealignmentOptions
+        Each realignment; default ``RealignmentOptions(rigid_head=True, anatomical_limits=True)``:
+        the neck is put at its frame-1 distance from the skull fitted by ICP, and hands
+        and feet stay within the wrist's and ankle's ranges.
+
+    Examples
+    --------
+    >>> TrackingOptions(max_iterations=4).replace(rigid_head=False)
+    TrackingOptions(max_iterations=4, realignment=RealignmentOptions(anatomical_limits=True))
+    """
+
+    predictor: str = field(default="bezier", metadata={"choices": PREDICTORS})
+    max_iterations: int = 8
+    tolerance: float = 0.002
+    color: bool = False
+    realign: bool = True
+    fused_iterations: int = 2
+    fused_max_correction: float = 0.04
+    hold_second_frame: bool = False
+    realignment_inward_cosine: float = 0.35
+    follow_fused_extremities: bool = False
+    aim_at_rings: bool = True
+    fused_limb_skeletons: bool = False
+    segmentation: SegmentationOptions = field(default_factory=SegmentationOptions)
+    realignment: RealignmentOptions = field(default_factory=_tracking_realignment)
+
+    def __post_init__(self):
+        check_choice(self, "predictor", self.predictor, PREDICTORS)
+        for name in ("color", "realign", "hold_second_frame", "follow_fused_extremities", "aim_at_rings",
+                     "fused_limb_skeletons"):
+            object.__setattr__(self, name, check_bool(self, name, getattr(self, name)))
+        for name in ("max_iterations", "fused_iterations"):
+            object.__setattr__(self, name, check_int(self, name, getattr(self, name), 0))
+        object.__setattr__(self, "tolerance", check_number(self, "tolerance", self.tolerance, 0.0))
+        object.__setattr__(self, "fused_max_correction", check_number(self, "fused_max_correction",
+                                                                      self.fused_max_correction, 0.0,
+                                                                      include_low=False, allow_inf=True))
+        object.__setattr__(self, "realignment_inward_cosine",
+                           check_number(self, "realignment_inward_cosine", self.realignment_inward_cosine, -1.0, 1.0))
+        for name, cls in (("segmentation", SegmentationOptions), ("realignment", RealignmentOptions)):
+            if not isinstance(getattr(self, name), cls):
+                raise InvalidParameterError(f"TrackingOptions.{name}: expected a {cls.__name__}, "
+                                           f"got {type(getattr(self, name)).__name__}")

@@ -1,0 +1,330 @@
+"""Markerless tracking: segmentation ⇄ realignment per frame, prediction between frames.
+
+Per frame (thesis Fig. 4.9): segment with the current skeleton
+(:func:`~meshlab_filters.segmentation.segment_by_skeleton.segment_by_skeleton`), realign the
+skeleton to the segments (:func:`~meshlab_filters.skeleton.realign_to_segmentation.realign_skeleton`),
+and repeat until the skeleton moves less than a tolerance (a fraction of body
+height) or the iteration budget is spent; the last segmentation is made with
+the final skeleton. Between frames, a motion predictor
+(:mod:`~meshlab_filters.skeleton.predict_motion`) gives the next frame's starting pose.
+Frame 1 starts from a given skeleton or from automatic initialisation. The knobs
+of all of it are the fields of :class:`~meshlab_filters.tracking.options.TrackingOptions`.
+
+:func:`meshlab_filters.pipeline.track_folder.track_folder` runs this over a
+folder of frames and writes the contract output folder, resumably.
+
+References
+----------
+.. [1] N. S. Lee, "Structural and Temporal Analysis for Time-Varying-Meshes",
+   Master's thesis, University of Tokyo, 2008, chapter 4 and Fig. 5.1.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from meshlab_filters.errors import InvalidSkeletonError
+from meshlab_filters.model.body_model import PART_NAMES
+from meshlab_filters.skeleton.predict_motion import predict_skeleton
+from meshlab_filters.skeleton.realign_to_segmentation import (DISTAL_PART, RealignmentReference, realign_skeleton,
+                                                              realignment_reference)
+from meshlab_filters.segmentation.segment_by_skeleton import (PART_ADJACENCY, SUBPART_IDS, SUBPART_OF_PART_ID, ColorModel, MeshTopology, SegmentationResult, mesh_topology,
+                                  segment_by_skeleton)
+from meshlab_filters.model.skeleton import Skeleton
+from meshlab_filters.model.validation import validate_mesh
+from meshlab_filters.tracking.options import TrackingOptions
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(eq=False)
+class FrameTrackingResult:
+    """Result of the segmentation ⇄ realignment recursion on one frame.
+
+    Attributes
+    ----------
+    skeleton : Skeleton
+        The final skeleton.
+    segmentation : SegmentationResult
+        Segmentation made with the final skeleton.
+    start : Skeleton
+        The skeleton the recursion started from (prediction or initial).
+    iterations : int
+        Realignments run.
+    moves : list of float
+        Largest joint move of each realignment, as a fraction of body height.
+    converged : bool
+        The last move was below the tolerance.
+    """
+
+    skeleton: Skeleton
+    segmentation: SegmentationResult
+    start: Skeleton
+    iterations: int
+    moves: list = field(default_factory=list)
+    converged: bool = False
+
+    def __repr__(self) -> str:
+        mv = ", ".join(f"{m:.4f}" for m in self.moves)
+        return (f"<FrameTrackingResult {self.iterations} realignments (moves/height: {mv or '-'}), "
+                f"converged={self.converged}, {self.segmentation!r}>")
+
+
+#: Inward cone of the segmentations made during the recursion: the default of
+#: :attr:`TrackingOptions.realignment_inward_cosine` (kept for the benchmarks and tests that name it).
+REALIGNMENT_INWARD_COSINE = TrackingOptions.realignment_inward_cosine
+
+
+def track_frame(vertices, faces, skeleton: Skeleton, *, reference: RealignmentReference | None = None,
+                previous: Skeleton | None = None, topology: MeshTopology | None = None, vertex_colors=None,
+                color_model: ColorModel | None = None, options: TrackingOptions | None = None,
+                **overrides) -> FrameTrackingResult:
+    """Segment one frame and realign its skeleton, recursively (thesis Fig. 4.9).
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+    faces : (m, 3) array_like of int
+    skeleton : Skeleton
+        Starting skeleton (prediction, or the initial skeleton of frame 1).
+    reference : RealignmentReference, optional
+        Frame-1 templates and bone lengths (see :func:`realignment_reference`).
+    previous : Skeleton, optional
+        Previous frame's final skeleton (shoulder constraint).
+    topology : MeshTopology, optional
+    vertex_colors, color_model
+        For the optional colour refinement.
+    options : TrackingOptions, optional
+        The recursion's knobs (default: ``TrackingOptions()``); ``predictor``,
+        ``color`` and ``hold_second_frame`` are not used here (they are the sequence's).
+    **overrides
+        Fields of :class:`TrackingOptions`, or by name of its ``segmentation`` and
+        ``realignment``, replacing those of ``options``:
+        ``track_frame(V, F, skel, max_iterations=4, inward_rays=False)``
+        (:meth:`~meshlab_filters.options.Options.from_keywords`; an unknown name is a TypeError).
+
+    Returns
+    -------
+    FrameTrackingResult
+    """
+    opts = TrackingOptions.from_keywords(options, **overrides)
+    if topology is None:
+        v, f = validate_mesh(vertices, faces)
+        topology = mesh_topology(v, f)
+    else:
+        v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    height = (reference.skeleton if reference is not None else skeleton).height()
+    seg_kw = dict(topology=topology, vertex_colors=vertex_colors, color_model=color_model)
+    final = opts.segmentation
+    # the recursion labels with a wide inward cone (realignment_inward_cosine, see TrackingOptions)
+    recursion = final.replace(inward_cosine=opts.realignment_inward_cosine)
+    current = skeleton
+    seg = segment_by_skeleton(v, f, current, options=recursion if opts.realign else final, **seg_kw)
+    moves: list[float] = []
+    converged = False
+    if opts.realign:
+        budget = opts.max_iterations
+        for _ in range(opts.max_iterations):
+            if len(moves) >= budget:
+                break
+            res = realign_skeleton(v, seg.labels, current, reference=reference, previous=previous,
+                                   vertex_areas=topology.vertex_areas,
+                                   follow_parent=fused_extremities(seg.labels, topology)
+                                   if opts.follow_fused_extremities else (),
+                                   edges=topology.edges if opts.aim_at_rings else None,
+                                   ring_parts=trusted_ring_parts(seg, topology) if opts.aim_at_rings else (),
+                                   topology=topology, options=opts.realignment)
+            new = res.skeleton
+            if opts.fused_limb_skeletons and _limbs_fused(seg):
+                from meshlab_filters.skeleton.extract_fused_limb_skeletons import fused_limb_skeletons as extract, trunk_surface_points
+
+                trunk = trunk_surface_points(reference, new) if reference is not None else None
+                new = extract(v, f, seg.labels, new, topology=topology, fused_regions=seg.fused_regions,
+                              lengths=reference.lengths if reference is not None else None,
+                              trunk_surface=trunk).skeleton
+            if _limbs_fused(seg):
+                # fused limbs: the segmentation is unreliable, trust the start more
+                budget = min(budget, opts.fused_iterations)
+                new = _within_reach(new, skeleton, opts.fused_max_correction * height,
+                                    reference.lengths if reference is not None else skeleton.bone_lengths())
+            moves.append(float(np.linalg.norm(new.joints - current.joints, axis=1).max()) / height)
+            current = new
+            seg = segment_by_skeleton(v, f, current, options=recursion, **seg_kw)
+            if moves[-1] < opts.tolerance:
+                converged = True
+                break
+        if recursion != final:
+            # the wide-cone labelling of the recursion sees limbs pressed together (a hand sunk
+            # into a thigh) that the narrow cone misses: keep its fused regions (section 4.2.3)
+            seg = segment_by_skeleton(v, f, current, options=final, fused_regions=seg.fused_regions, **seg_kw)
+    return FrameTrackingResult(current, seg, skeleton, len(moves), moves, converged)
+
+
+def fused_extremities(labels, topology: MeshTopology, *, min_contact_edges: int = 3) -> tuple[str, ...]:
+    """Hands and feet whose segment touches a part they are not joined to (a hand pressed into a thigh).
+
+    Parameters
+    ----------
+    labels : (n,) ndarray of int64
+        Part ids.
+    topology : MeshTopology
+    min_contact_edges : int
+        Mesh edges between the two segments needed to call them fused.
+
+    Returns
+    -------
+    tuple of str
+        Part names among ``l_hand``, ``r_hand``, ``l_foot``, ``r_foot``.
+    """
+    lab = np.asarray(labels, np.int64)
+    e = topology.edges
+    la, lb = lab[e[:, 0]], lab[e[:, 1]]
+    bad = (la > 0) & (lb > 0) & ~PART_ADJACENCY[la, lb]
+    counts = np.bincount(np.r_[la[bad], lb[bad]], minlength=len(PART_NAMES) + 1)
+    return tuple(p for p in ("l_hand", "r_hand", "l_foot", "r_foot")
+                 if counts[PART_NAMES.index(p) + 1] >= min_contact_edges)
+
+
+#: Limb bones aimed at the border ring with the next segment (see ``aim_at_rings`` of :func:`track_frame`).
+RING_AIMED_PARTS = ("l_upper_arm", "l_lower_arm", "r_upper_arm", "r_lower_arm")
+
+
+def trusted_ring_parts(seg: SegmentationResult, topology: MeshTopology, *, min_contact_edges: int = 3) -> tuple[str, ...]:
+    """The parts of :data:`RING_AIMED_PARTS` whose border ring with the next segment can be trusted.
+
+    A ring is used when the arm is in no fused region of the segmentation and the ring's two segments
+    together touch the trunk (apart from the upper arm's own shoulder) or a leg along fewer mesh edges
+    than the ring itself has (or than ``min_contact_edges``, whichever is more): a forearm lying
+    along the belly or a hand on a thigh leaves only part of the ring. Contacts inside the arm (a hand
+    segment reaching the upper arm) and with the other arm or the head (left to the fused regions) do
+    not count: the former are labelling errors the ring corrects.
+    """
+    lab = seg.labels
+    e = topology.edges
+    la, lb = lab[e[:, 0]], lab[e[:, 1]]
+    sub = SUBPART_OF_PART_ID
+    body = np.isin(sub, [SUBPART_IDS[s] for s in ("torso", "l_leg", "r_leg")])
+    bad = (la > 0) & (lb > 0) & ~PART_ADJACENCY[la, lb]
+    # an arm segment against the trunk or a leg (contacts with the head or the other arm are the
+    # fused regions of the segmentation)
+    counts = np.bincount(np.r_[la[bad & body[lb]], lb[bad & body[la]]], minlength=len(PART_NAMES) + 1)
+    fused = {s for g in seg.fused_regions if set(g) != {"l_leg", "r_leg"} for s in g}
+    out = []
+    for part in RING_AIMED_PARTS:
+        nxt = DISTAL_PART[part]
+        if SUBPART_OF_PART_ID[PART_NAMES.index(part) + 1] in {SUBPART_IDS[s] for s in fused}:
+            continue
+        pid, qid = PART_NAMES.index(part) + 1, PART_NAMES.index(nxt) + 1
+        ring = int((((la == pid) & (lb == qid)) | ((la == qid) & (lb == pid))).sum())
+        if counts[pid] + counts[qid] < max(min_contact_edges, ring):
+            out.append(part)
+    return tuple(out)
+
+
+def _limbs_fused(seg: SegmentationResult) -> bool:
+    return any(set(g) != {"l_leg", "r_leg"} for g in seg.fused_regions)
+
+
+def _within_reach(skel: Skeleton, start: Skeleton, reach: float, lengths: dict) -> Skeleton:
+    """Pull every joint of ``skel`` back to within ``reach`` of ``start``; bone lengths re-imposed."""
+    d = skel.joints - start.joints
+    n = np.linalg.norm(d, axis=1, keepdims=True)
+    scale = np.minimum(1.0, reach / np.maximum(n, 1e-300))
+    out = Skeleton(start.joints + d * scale, dict(skel.markers), dict(skel.rotations), dict(skel.extra))
+    return out.with_bone_lengths(lengths)
+
+
+class SequenceTracker:
+    """Track a sequence frame by frame, in memory.
+
+    Parameters
+    ----------
+    options : TrackingOptions, optional
+        Every knob of the tracking (default: ``TrackingOptions()``): the motion
+        ``predictor``, the ``color`` refinement, the recursion of each frame
+        (:func:`track_frame`) and ``hold_second_frame``.
+    **overrides
+        Fields of :class:`TrackingOptions` (or, by name, of its ``segmentation`` and
+        ``realignment``) replacing those of ``options``: ``SequenceTracker(predictor="linear",
+        rigid_head=False)``.
+
+    Attributes
+    ----------
+    options : TrackingOptions
+    color_model : ColorModel or None
+        The histograms learnt from the tracked frames (with ``options.color``).
+    reference : RealignmentReference or None
+        Frame 1's templates and bone lengths, once the first frame is tracked.
+    history : list of Skeleton
+        The final skeleton of every frame so far.
+
+    Examples
+    --------
+    >>> tracker = SequenceTracker(predictor="bezier")              # doctest: +SKIP
+    >>> for v, f in frames:                                          # doctest: +SKIP
+    ...     r = tracker.track(v, f, initial_skeleton=init)           # init used on the first frame only
+    """
+
+    def __init__(self, *, options: TrackingOptions | None = None, **overrides):
+        self.options = TrackingOptions.from_keywords(options, **overrides)
+        self.color_model = ColorModel() if self.options.color else None
+        self.reference: RealignmentReference | None = None
+        self.history: list[Skeleton] = []
+
+    def __repr__(self) -> str:
+        return f"<SequenceTracker {len(self.history)} frames tracked, {self.options!r}>"
+
+    def predict(self) -> Skeleton:
+        """The starting skeleton of the next frame."""
+        lengths = self.reference.lengths if self.reference is not None else None
+        return predict_skeleton(self.history[-4:], method=self.options.predictor, lengths=lengths)
+
+    def set_reference(self, vertices, faces, skeleton: Skeleton, topology: MeshTopology | None = None) -> None:
+        """Make the sequence's reference (templates, bone lengths) from frame 1 and its skeleton.
+
+        The frame is segmented with ``skeleton`` the way the recursion segments
+        (see :func:`track_frame`), so that realigning frame 1 with it moves nothing.
+        """
+        topo = topology or mesh_topology(vertices, faces)
+        recursion = self.options.segmentation.replace(inward_cosine=self.options.realignment_inward_cosine)
+        labels = segment_by_skeleton(vertices, faces, skeleton, topology=topo, options=recursion).labels
+        self.reference = realignment_reference(vertices, labels, skeleton, vertex_areas=topo.vertex_areas)
+
+    def skip(self, skeleton: Skeleton) -> None:
+        """Record a frame tracked elsewhere (resume) or a failed frame's prediction."""
+        self.history.append(skeleton)
+
+    def track(self, vertices, faces, *, initial_skeleton: Skeleton | None = None, vertex_colors=None) -> FrameTrackingResult:
+        """Track the next frame; ``initial_skeleton`` is required (and only used) for the first frame."""
+        v, f = validate_mesh(vertices, faces)
+        topo = mesh_topology(v, f)
+        if not self.history:
+            if initial_skeleton is None:
+                raise InvalidSkeletonError("the first frame needs an initial skeleton (skeleton JSON or automatic "
+                                           "initialisation), got None")
+            start = initial_skeleton
+        else:
+            start = self.predict()
+        opts = self.options
+        if self.reference is None:
+            self.set_reference(v, f, start, topology=topo)
+        if len(self.history) == 1 and not opts.hold_second_frame:
+            # frame 2 starts from frame 1's pose: no motion prediction to trust yet
+            opts = opts.replace(fused_iterations=opts.max_iterations, fused_max_correction=math.inf)
+        result = track_frame(v, f, start, reference=self.reference, previous=self.history[-1] if self.history else None,
+                             topology=topo, vertex_colors=vertex_colors, color_model=self.color_model, options=opts)
+        if not self.history:
+            # the reference of the sequence: frame 1's final segmentation and skeleton
+            self.set_reference(v, f, result.skeleton, topology=topo)
+        self.history.append(result.skeleton)
+        if self.color_model is not None and vertex_colors is not None:
+            self.color_model.update(vertex_colors, result.segmentation.labels, topo.vertex_areas)
+        return result
+
+
+
+__all__ = ["TrackingOptions", "FrameTrackingResult", "track_frame", "fused_extremities", "trusted_ring_parts", "RING_AIMED_PARTS",
+           "SequenceTracker", "REALIGNMENT_INWARD_COSINE"]
