@@ -127,9 +127,8 @@ def rotation_between(a, b) -> np.ndarray:
     -----
     ``1 / (1 + cos)`` rather than the equal ``(1 - cos) / sin²``: it keeps its
     accuracy for small angles (a bone between two frames), where ``1 - cos``
-    cancels. The temporal registration's initial bone swing still uses the
-    second form (``register_parts_over_time._bone_alignment``): its results
-    depend on those bits.
+    cancels. This is the one minimal rotation of the package (tracking, the
+    registration's initial bone swing, BVH export, the synthetic poses).
     """
     a = np.asarray(a, np.float64)
     b = np.asarray(b, np.float64)

@@ -47,7 +47,7 @@ from meshlab_filters.registration.curvature_features import (compute_vertex_norm
                                  surface_curvature_feature)
 from meshlab_filters.errors import InvalidParameterError, InvalidMeshError, InvalidSkeletonError
 from meshlab_filters.progress import progress_bar
-from meshlab_filters.model.geometry import best_rigid_transform, rotation_angle_degrees
+from meshlab_filters.model.geometry import best_rigid_transform, rotation_angle_degrees, rotation_between
 from meshlab_filters.registration.icp import register_icp, register_twist
 from meshlab_filters.model.skeleton import Skeleton
 from meshlab_filters.model.validation import validate_per_vertex, validate_vertices
@@ -175,36 +175,10 @@ class TemporalRegistration:
                 f"{sum(len(u) for u in self.unmeasured)} part-frames unmeasured)>")
 
 
-def _bone_alignment(d_from, d_to) -> np.ndarray:
-    """Smallest rotation taking direction ``d_from`` onto ``d_to``, in the ``(1 - cos) / sin²`` form.
-
-    The same rotation as :func:`~meshlab_filters.model.geometry.rotation_between`
-    (``1 / (1 + cos)`` form) up to round-off. Kept apart only because the
-    registration's outputs depend on these bits: ICP turns the round-off of the
-    initial transform into differences of up to 2e-4 in the measured rotation
-    matrices (and 0.011 degree in the BVH) on the golden sequences, so merging
-    it is a deliberate change of results (issue 14).
-    """
-    a = d_from / np.linalg.norm(d_from)
-    b = d_to / np.linalg.norm(d_to)
-    v = np.cross(a, b)
-    c = float(a @ b)
-    s = float(np.linalg.norm(v))
-    if s < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        e = np.eye(3)[int(np.argmin(np.abs(a)))]
-        k = np.cross(a, e)
-        k /= np.linalg.norm(k)
-        return 2.0 * np.outer(k, k) - np.eye(3)
-    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + K + K @ K * ((1 - c) / s ** 2)
-
-
 def _predicted_transform(bone_n, bone_m, rotation_guess) -> np.ndarray:
     """Initial transform of a part from frame n to m: twist guess + bone swing + bone midpoint."""
     (a0, b0), (a1, b1) = bone_n, bone_m
-    R = _bone_alignment(rotation_guess @ (b0 - a0), b1 - a1) @ rotation_guess
+    R = rotation_between(rotation_guess @ (b0 - a0), b1 - a1) @ rotation_guess
     T = np.eye(4)
     T[:3, :3] = R
     T[:3, 3] = (a1 + b1) / 2.0 - R @ ((a0 + b0) / 2.0)
