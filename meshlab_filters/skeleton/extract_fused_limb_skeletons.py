@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from meshlab_filters.model.body_model import JOINT_INDEX, PART_IDS, SUBPARTS
+from meshlab_filters.model.body_model import BONES, JOINT_INDEX, PART_IDS, SUBPARTS
 from meshlab_filters.errors import InvalidParameterError
 from meshlab_filters.model.geodesic import GeodesicSolver, geodesic_band_graph
 from meshlab_filters.model.geometry import best_rigid_transform, point_segment_distance, rotation_between
@@ -237,9 +237,18 @@ def fit_chain_to_path(root, lengths, path_points, fallback_directions) -> tuple[
 
 
 def _chain_bones(subpart: str) -> list[tuple[str, str]]:
-    root, chain = LIMB_CHAINS[subpart]
-    names = (root,) + chain
-    return list(zip(names[:-1], names[1:]))
+    """The bones ``(joint, joint)`` of a subpart: a limb's chain from its root, or the head's or torso's bones.
+
+    A limb may be fused with any subpart (limb-limb, limb-torso, limb-head), so its partners are not
+    always limbs.
+    """
+    if subpart in LIMB_CHAINS:
+        root, chain = LIMB_CHAINS[subpart]
+        names = (root,) + chain
+        return list(zip(names[:-1], names[1:]))
+    if subpart not in SUBPARTS:
+        raise InvalidParameterError(f"unknown subpart {subpart!r}; expected one of {sorted(SUBPARTS)}")
+    return [(a, b) for part, a, b in BONES if part in SUBPARTS[subpart]]
 
 
 def _surface_fit(points, weights, skeleton: Skeleton, bones) -> float:

@@ -250,3 +250,31 @@ def test_the_tracker_can_re_extract_fused_limbs(touch_frame, monkeypatch):
     calls.clear()
     track_frame(fr.vertices, fr.faces, wrong, reference=tracker.reference)
     assert not calls, "off by default"
+
+
+@pytest.mark.parametrize("partner", ["head", "chest", "body"])
+def test_a_limb_fused_with_the_head_or_the_trunk_is_handled(touch_frame, partner):
+    """A hand on the head or the chest: the limb's partner is not a limb (it crashed with KeyError: 'head').
+
+    The touch frame's hands rest on the thighs; relabelling the legs as ``partner`` makes the same real
+    contact a limb-head or limb-torso fusion.
+    """
+    fr = touch_frame
+    labels = fr.labels.copy()
+    legs = np.isin(labels, [PART_IDS[p] for p in ("l_upper_leg", "l_lower_leg", "l_foot",
+                                                   "r_upper_leg", "r_lower_leg", "r_foot")])
+    labels[legs] = PART_IDS[partner]
+    res = fused_limb_skeletons(fr.vertices, fr.faces, labels, fr.skeleton)
+    lo, hi = fr.vertices.min(0), fr.vertices.max(0)
+    margin = 0.05 * (hi - lo).max()
+    assert np.all(np.isfinite(res.skeleton.joints))
+    assert np.all(res.skeleton.joints >= lo - margin) and np.all(res.skeleton.joints <= hi + margin)
+    if partner == "head":
+        # not joined in the kinematic tree: a fusion, so the arms are considered (re-extracted or skipped
+        # with a reason), never silently dropped
+        for arm in ("l_arm", "r_arm"):
+            assert arm in res.paths or arm in res.skipped
+    else:
+        # an arm and the trunk are joined at the shoulder: their contact is not a fusion of two subparts
+        # (a limb lying on the trunk is taken in through bone_margin), so nothing is re-extracted
+        assert not res.paths and np.array_equal(res.skeleton.joints, fr.skeleton.joints)
