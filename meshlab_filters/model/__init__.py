@@ -19,7 +19,7 @@ from meshlab_filters._lazy import lazy_exports
 
 __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     **dict.fromkeys(["PART_NAMES", "PART_IDS", "N_PARTS", "JOINT_NAMES", "JOINT_INDEX", "N_JOINTS", "BONES",
-                     "PART_COLORS", "part_color_table"], "body_model"),
+                     "PART_COLORS", "part_color_table", "PART_PARENT", "PART_ORDER"], "body_model"),
     **dict.fromkeys(["Skeleton", "read_skeleton", "write_skeleton", "write_skeleton_ply", "skeleton_distance"],
                     "skeleton"),
     "MeshData": "mesh_data",

@@ -72,6 +72,21 @@ for _part, _a, _b in BONES:
     MAIN_BONE.setdefault(_part, (_a, _b))
 del _part, _a, _b
 
+#: Parent part of every part in the kinematic tree (``body`` is the root; the
+#: chain of :mod:`meshlab_filters.synthetic.pose_and_skin` and of
+#: :mod:`meshlab_filters.registration.kinematic_rotations`).
+PART_PARENT: dict[str, str | None] = {
+    "body": None, "chest": "body", "head": "chest",
+    "l_upper_arm": "chest", "l_lower_arm": "l_upper_arm", "l_hand": "l_lower_arm",
+    "r_upper_arm": "chest", "r_lower_arm": "r_upper_arm", "r_hand": "r_lower_arm",
+    "l_upper_leg": "body", "l_lower_leg": "l_upper_leg", "l_foot": "l_lower_leg",
+    "r_upper_leg": "body", "r_lower_leg": "r_upper_leg", "r_foot": "r_lower_leg",
+}
+#: Parts in an order where every parent comes before its children.
+PART_ORDER: tuple[str, ...] = (
+    "body", "chest", "head", "l_upper_arm", "l_lower_arm", "l_hand", "r_upper_arm", "r_lower_arm",
+    "r_hand", "l_upper_leg", "l_lower_leg", "l_foot", "r_upper_leg", "r_lower_leg", "r_foot")
+
 #: First level of the segmentation hierarchy.
 SUBPARTS: dict[str, tuple[str, ...]] = {
     "head": ("head",),

@@ -24,19 +24,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from meshlab_filters.model.body_model import JOINT_INDEX, JOINT_NAMES, N_PARTS, PART_IDS, PART_NAMES
+from meshlab_filters.model.body_model import (JOINT_INDEX, JOINT_NAMES, N_PARTS, PART_IDS, PART_NAMES,  # noqa: F401
+                                              PART_ORDER, PART_PARENT)
 from meshlab_filters.errors import InvalidSkeletonError
 from meshlab_filters.model.geometry import rotation_angle_degrees, rotation_between
 from meshlab_filters.model.validation import validate_mesh, validate_per_vertex
 
-#: Parent part of every part in the kinematic tree (``body`` is the root).
-PART_PARENT: dict[str, str | None] = {
-    "body": None, "chest": "body", "head": "chest",
-    "l_upper_arm": "chest", "l_lower_arm": "l_upper_arm", "l_hand": "l_lower_arm",
-    "r_upper_arm": "chest", "r_lower_arm": "r_upper_arm", "r_hand": "r_lower_arm",
-    "l_upper_leg": "body", "l_lower_leg": "l_upper_leg", "l_foot": "l_lower_leg",
-    "r_upper_leg": "body", "r_lower_leg": "r_upper_leg", "r_foot": "r_lower_leg",
-}
 #: Joint a part rotates about (the start of its main bone).
 PART_PIVOT: dict[str, str] = {
     "body": "pelvis", "chest": "chest", "head": "neck",
@@ -53,10 +46,6 @@ JOINT_OWNER: dict[str, str] = {
     "l_hip": "body", "l_knee": "l_upper_leg", "l_ankle": "l_lower_leg", "l_toe": "l_foot",
     "r_hip": "body", "r_knee": "r_upper_leg", "r_ankle": "r_lower_leg", "r_toe": "r_foot",
 }
-#: Parts in an order where every parent comes before its children.
-PART_ORDER: tuple[str, ...] = (
-    "body", "chest", "head", "l_upper_arm", "l_lower_arm", "l_hand", "r_upper_arm", "r_lower_arm",
-    "r_hand", "l_upper_leg", "l_lower_leg", "l_foot", "r_upper_leg", "r_lower_leg", "r_foot")
 _OWNER_INDEX = np.array([PART_IDS[JOINT_OWNER[j]] - 1 for j in JOINT_NAMES])
 
 #: Colour regions of the skin ("clothing"), index = region id.
