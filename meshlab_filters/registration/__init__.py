@@ -7,6 +7,10 @@
 - :mod:`~.register_parts_over_time`: multi-temporal registration of each part
   (6.3); the function is ``register_parts_over_time.register_parts_over_time``
   (the name here is the module);
+- :mod:`~.kinematic_rotations`: every part's rotation from the joints alone
+  (torso frames from joint triads, swing from the bones, twist inherited down
+  the kinematic chain), the baseline registration is measured against (the
+  function is ``kinematic_rotations.kinematic_rotations``);
 - :mod:`~.options`: :class:`TemporalRegistrationOptions` (it holds an
   :class:`ICPCriteria`).
 
@@ -24,4 +28,6 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     "register_parts_over_time": "register_parts_over_time",
     **dict.fromkeys(["TemporalRegistration", "temporal_weights"], "register_parts_over_time"),
     "TemporalRegistrationOptions": "options",
+    **dict.fromkeys(["kinematic_rotations", "torso_frames", "frame_from_axes", "TORSO_TRIADS", "TWIST_INHERITED",
+                     "twist_inherited"], "kinematic_rotations"),
 })

@@ -1,0 +1,124 @@
+"""Part rotations from the kinematic chain: known transforms recovered, bad input refused."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from meshlab_filters.errors import InvalidParameterError, InvalidSkeletonError
+from meshlab_filters.model.body_model import JOINT_INDEX, MAIN_BONE, PART_IDS, PART_NAMES
+from meshlab_filters.registration.kinematic_rotations import (TWIST_INHERITED, frame_from_axes, kinematic_rotations,
+                                                              twist_inherited)
+
+
+def _rest_joints():
+    from meshlab_filters.synthetic.generate_sequence import get_body
+
+    return get_body("procedural").joints
+
+
+def _random_rotation(rng):
+    q = rng.normal(size=4)
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def _bone(J, part):
+    a, b = MAIN_BONE[part]
+    return J[..., JOINT_INDEX[b], :] - J[..., JOINT_INDEX[a], :]
+
+
+def test_a_rigidly_rotated_skeleton_gives_every_part_that_rotation():
+    rng = np.random.default_rng(3)
+    J0 = _rest_joints()
+    Rs = [np.eye(3)] + [_random_rotation(rng) for _ in range(5)]
+    seq = np.stack([J0 @ R.T + rng.normal(size=3) for R in Rs])
+    out = kinematic_rotations(seq)
+    assert out.shape == (6, 15, 3, 3)
+    for k, R in enumerate(Rs):
+        np.testing.assert_allclose(out[k], np.broadcast_to(R, (15, 3, 3)), atol=1e-9)
+
+
+def test_any_reference_frame_is_the_identity_and_rotations_compose():
+    rng = np.random.default_rng(5)
+    J0 = _rest_joints()
+    Rs = [_random_rotation(rng) for _ in range(3)]
+    seq = np.stack([J0 @ R.T for R in Rs])
+    out = kinematic_rotations(seq, reference=-1)
+    np.testing.assert_allclose(out[-1], np.broadcast_to(np.eye(3), (15, 3, 3)), atol=1e-12)
+    np.testing.assert_allclose(out[0], np.broadcast_to(Rs[0] @ Rs[-1].T, (15, 3, 3)), atol=1e-9)
+
+
+def test_the_twist_is_inherited_by_every_part_but_the_torso():
+    flags = twist_inherited()
+    assert flags.shape == (15,) and flags.dtype == bool and tuple(flags) == TWIST_INHERITED
+    assert [p for p, f in zip(PART_NAMES, flags) if not f] == ["chest", "body"]
+
+
+def test_frame_from_axes_is_a_proper_rotation_with_the_primary_axis_first():
+    F = frame_from_axes([0, 2.0, 0], [1.0, 1.0, 0])
+    np.testing.assert_allclose(F, [[0, 1, 0], [1, 0, 0], [0, 0, -1]], atol=1e-15)
+    assert np.linalg.det(F) == pytest.approx(1.0)
+
+
+@pytest.fixture(scope="module")
+def walk():
+    from meshlab_filters.synthetic import generate_frame
+
+    return [generate_frame(k, motion="walk", frames=10, vertices=3000) for k in range(1, 11)]
+
+
+def test_the_synthetic_walk_swing_of_every_limb_and_the_torso_are_the_truth(walk):
+    J = np.stack([f.skeleton.joints for f in walk])
+    truth = np.stack([[f.skeleton.rotations[p] for p in PART_NAMES] for f in walk])
+    est = kinematic_rotations(J)
+    for part in PART_NAMES:
+        i = PART_IDS[part] - 1
+        d0 = _bone(J[0], part)
+        # the generator moves both ends of a part's main bone with that part: R_true @ d0 is the true bone
+        true_bone = np.einsum("kab,b->ka", truth[:, i], d0)
+        np.testing.assert_allclose(true_bone, _bone(J, part), atol=1e-9 * np.linalg.norm(d0))
+        np.testing.assert_allclose(np.einsum("kab,b->ka", est[:, i], d0), true_bone, atol=1e-6 * np.linalg.norm(d0))
+    # the synthetic torso is rigid with its joints (pelvis, chest and hips move with ``body``; chest, neck and
+    # shoulders with ``chest``, the chest joint being its pivot): its frames see the whole rotation, and what is
+    # left is round-off of a few products of 3x3 matrices
+    for part in ("body", "chest"):
+        i = PART_IDS[part] - 1
+        np.testing.assert_allclose(est[:, i], truth[:, i], atol=1e-9)
+
+
+@pytest.mark.parametrize("joints, match", [
+    (np.zeros((20, 3)), r"shape \(n_frames, 20, 3\)"),
+    (np.zeros((4, 19, 3)), r"shape \(n_frames, 20, 3\)"),
+    (np.zeros((0, 20, 3)), r"n_frames >= 1"),
+    ("joints", r"array of numbers|shape"),
+])
+def test_wrong_shapes_are_refused(joints, match):
+    with pytest.raises(InvalidSkeletonError, match=match):
+        kinematic_rotations(joints)
+
+
+def test_nan_zero_bones_and_degenerate_torsos_are_refused_in_one_sentence():
+    J = np.stack([_rest_joints()] * 3)
+    bad = J.copy()
+    bad[2, JOINT_INDEX["l_elbow"], 1] = np.nan
+    with pytest.raises(InvalidSkeletonError, match=r"^frame 2: joint 'l_elbow': expected finite") as exc:
+        kinematic_rotations(bad)
+    assert str(exc.value).count(". ") == 0 and "\n" not in str(exc.value)
+    bad = J.copy()
+    bad[1, JOINT_INDEX["l_wrist"]] = bad[1, JOINT_INDEX["l_elbow"]]
+    with pytest.raises(InvalidSkeletonError, match="frame 1: bone l_elbow → l_wrist .*zero length"):
+        kinematic_rotations(bad)
+    bad = J.copy()   # hips on the spine's line: the body's roll is undefined
+    spine = bad[0, JOINT_INDEX["chest"]] - bad[0, JOINT_INDEX["pelvis"]]
+    bad[0, JOINT_INDEX["l_hip"]] = bad[0, JOINT_INDEX["pelvis"]] - 0.1 * spine
+    bad[0, JOINT_INDEX["r_hip"]] = bad[0, JOINT_INDEX["pelvis"]] - 0.2 * spine
+    with pytest.raises(InvalidSkeletonError, match="^body .*not parallel to its axis"):
+        kinematic_rotations(bad)
+
+
+@pytest.mark.parametrize("reference", [3, -4, 1.5j])
+def test_a_reference_outside_the_sequence_is_refused(reference):
+    with pytest.raises(InvalidParameterError, match="reference frame"):
+        kinematic_rotations(np.stack([_rest_joints()] * 3), reference=reference)
