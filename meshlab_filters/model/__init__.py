@@ -6,7 +6,8 @@ package but :mod:`meshlab_filters.io.atomic` (to write files atomically).
 - :mod:`~.body_model`: the 15 parts, 20 joints and 19 bones, part colours;
 - :mod:`~.skeleton`: :class:`Skeleton` and its JSON file (format ``tvm-skeleton``);
 - :mod:`~.mesh_data`: :class:`MeshData`, a mesh as arrays;
-- :mod:`~.geometry`: areas, normals, distances, rotations, the one Kabsch;
+- :mod:`~.geometry`: areas, normals, distances, rotations, the one Kabsch, the
+  generalised winding number (inside/outside a closed surface);
 - :mod:`~.topology`: :class:`MeshTopology` of a frame (edges, adjacency, areas,
   normals) and its :class:`TopologyCache`; the one "unique edges";
 - :mod:`~.geodesic`: geodesic (edge-graph) distances, :class:`GeodesicSolver`,
@@ -24,7 +25,7 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
                     "skeleton"),
     "MeshData": "mesh_data",
     **dict.fromkeys(["face_areas", "vertex_areas", "vertex_normals", "point_segment_distance", "rotation_between",
-                     "rotation_angle_degrees", "best_rotation", "best_rigid_transform"], "geometry"),
+                     "rotation_angle_degrees", "best_rotation", "best_rigid_transform", "winding_number"], "geometry"),
     **dict.fromkeys(["MeshTopology", "TopologyCache", "mesh_topology", "unique_edges"], "topology"),
     **dict.fromkeys(["GeodesicSolver", "geodesic_distance", "geodesic_band_graph"], "geodesic"),
     "validate_mesh": "validation",

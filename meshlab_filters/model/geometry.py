@@ -3,7 +3,8 @@
 Plain functions on numpy arrays, no pymeshlab: triangle areas, area-weighted
 vertex normals, point-to-segment distances, the smallest rotation between two
 directions, the angle of a rotation and the least-squares rotation and rigid
-transform of corresponding points (Kabsch). Each exists once in the package:
+transform of corresponding points (Kabsch), the generalised winding number
+(is a point inside a closed surface). Each exists once in the package:
 the other subpackages call these.
 
 References
@@ -20,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["face_areas", "vertex_areas", "vertex_normals", "point_segment_distance", "rotation_between",
-           "rotation_angle_degrees", "best_rotation", "best_rigid_transform"]
+           "rotation_angle_degrees", "best_rotation", "best_rigid_transform", "winding_number"]
 
 
 def face_areas(vertices, faces) -> np.ndarray:
@@ -243,3 +244,37 @@ def best_rigid_transform(source, target, weights=None) -> tuple[np.ndarray, np.n
         mp, mq = (w @ P) / ws, (w @ Q) / ws
     R = best_rotation(P - mp, Q - mq, w)
     return R, mq - R @ mp
+
+
+def winding_number(points, vertices, faces) -> np.ndarray:
+    """Generalised winding number of ``points (k, 3)`` w.r.t. a closed mesh (1 inside, 0 outside).
+
+    Parameters
+    ----------
+    points : (k, 3) array_like of float
+    vertices : (n, 3) ndarray of float64
+    faces : (m, 3) ndarray of int64
+        Consistently oriented, outwards (an inward mesh gives -1 inside).
+
+    Returns
+    -------
+    (k,) ndarray of float64
+        About 1 inside, 0 outside and 0.5 on the surface; holes in the mesh
+        make it fractional near them, not wrong everywhere.
+
+    References
+    ----------
+    .. [1] A. Jacobson, L. Kavan, O. Sorkine-Hornung, "Robust inside-outside
+       segmentation using generalized winding numbers", SIGGRAPH 2013.
+    """
+    P = np.asarray(points, np.float64).reshape(-1, 3)
+    out = np.zeros(len(P))
+    for i in range(0, len(P), 16):   # chunks bound memory: 16 x m x 3
+        Q = P[i:i + 16, None, :]
+        a, b, c = vertices[faces[:, 0]] - Q, vertices[faces[:, 1]] - Q, vertices[faces[:, 2]] - Q
+        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
+        det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("ijk,ijk->ij", a, b) * lc + np.einsum("ijk,ijk->ij", b, c) * la
+               + np.einsum("ijk,ijk->ij", c, a) * lb)
+        out[i:i + 16] = np.arctan2(det, den).sum(1) / (2 * np.pi)
+    return out

@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from meshlab_filters.model.geometry import winding_number
 from meshlab_filters.model.body_model import JOINT_INDEX, JOINT_NAMES, MAIN_BONE, N_PARTS, PART_IDS, PART_NAMES
 from meshlab_filters.synthetic.pose_and_skin import RiggedBody, reference_rest_corrections
 
@@ -150,27 +151,6 @@ def regions_from_labels(vertices, labels, joints) -> np.ndarray:
     ank = min(J[JOINT_INDEX["l_ankle"], 1], J[JOINT_INDEX["r_ankle"], 1])
     reg[np.isin(name, ["l_foot", "r_foot"]) | (legs & (y < ank + 0.03))] = 4
     return reg
-
-
-def winding_number(points, vertices, faces) -> np.ndarray:
-    """Generalised winding number of ``points (k, 3)`` w.r.t. a closed mesh (1 inside, 0 outside).
-
-    References
-    ----------
-    .. [1] A. Jacobson, L. Kavan, O. Sorkine-Hornung, "Robust inside-outside
-       segmentation using generalized winding numbers", SIGGRAPH 2013.
-    """
-    P = np.asarray(points, np.float64).reshape(-1, 3)
-    out = np.zeros(len(P))
-    for i in range(0, len(P), 16):   # chunks bound memory: 16 x m x 3
-        Q = P[i:i + 16, None, :]
-        a, b, c = vertices[faces[:, 0]] - Q, vertices[faces[:, 1]] - Q, vertices[faces[:, 2]] - Q
-        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
-        det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
-        den = (la * lb * lc + np.einsum("ijk,ijk->ij", a, b) * lc + np.einsum("ijk,ijk->ij", b, c) * la
-               + np.einsum("ijk,ijk->ij", c, a) * lb)
-        out[i:i + 16] = np.arctan2(det, den).sum(1) / (2 * np.pi)
-    return out
 
 
 def markers_inside(vertices, labels, joints, faces=None) -> np.ndarray:

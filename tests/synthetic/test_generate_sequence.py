@@ -15,7 +15,7 @@ import pytest
 from meshlab_filters.model.body_model import JOINT_INDEX, PART_IDS, PART_NAMES
 from meshlab_filters.synthetic import (PHANTOM_DISTANCE, Pose, forward_kinematics, generate_frame, get_body,
                                        skin_vertices, up_rotation)
-from meshlab_filters.synthetic.makehuman_body import winding_number
+from meshlab_filters.model.geometry import winding_number
 from meshlab_filters.synthetic.motions import MOTIONS
 
 LOW = 6000  # target vertices for fast frames
