@@ -3,6 +3,8 @@
 - :mod:`~.track_frame`: the per-frame recursion (4.2-4.3) and the
   :class:`SequenceTracker` that carries the skeleton from frame to frame; the
   function is ``track_frame.track_frame`` (the name here is the module);
+- :mod:`~.confidence`: :func:`part_confidence`, per part a trust in [0, 1] from
+  signals that need no ground truth;
 - :mod:`~.options`: :class:`TrackingOptions` (it holds the segmentation and
   realignment options).
 
@@ -17,4 +19,5 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     "track_frame": "track_frame",
     "TrackingOptions": "options",
     **dict.fromkeys(["FrameTrackingResult", "SequenceTracker", "fused_extremities"], "track_frame"),
+    **dict.fromkeys(["part_confidence", "PartConfidence", "ConfidenceOptions"], "confidence"),
 })
