@@ -268,13 +268,19 @@ def winding_number(points, vertices, faces) -> np.ndarray:
        segmentation using generalized winding numbers", SIGGRAPH 2013.
     """
     P = np.asarray(points, np.float64).reshape(-1, 3)
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64)
+    corners = [V[F[:, k]].T.copy() for k in range(3)]     # per corner: (3, m), one row per axis
     out = np.zeros(len(P))
-    for i in range(0, len(P), 16):   # chunks bound memory: 16 x m x 3
-        Q = P[i:i + 16, None, :]
-        a, b, c = vertices[faces[:, 0]] - Q, vertices[faces[:, 1]] - Q, vertices[faces[:, 2]] - Q
-        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
-        det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
-        den = (la * lb * lc + np.einsum("ijk,ijk->ij", a, b) * lc + np.einsum("ijk,ijk->ij", b, c) * la
-               + np.einsum("ijk,ijk->ij", c, a) * lb)
-        out[i:i + 16] = np.arctan2(det, den).sum(1) / (2 * np.pi)
+    step = max(1, (1 << 20) // max(len(F), 1))            # chunks bound memory: ~20 arrays of step x m
+    for i in range(0, len(P), step):
+        Q = P[i:i + step]
+        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = [[c[d][None, :] - Q[:, d, None] for d in range(3)] for c in corners]
+        la = np.sqrt(ax * ax + ay * ay + az * az)
+        lb = np.sqrt(bx * bx + by * by + bz * bz)
+        lc = np.sqrt(cx * cx + cy * cy + cz * cz)
+        det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+        den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (bx * cx + by * cy + bz * cz) * la
+               + (cx * ax + cy * ay + cz * az) * lb)
+        out[i:i + step] = np.arctan2(det, den).sum(1) / (2 * np.pi)
     return out

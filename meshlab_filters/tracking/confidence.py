@@ -53,7 +53,7 @@ from meshlab_filters.model.skeleton import Skeleton
 from meshlab_filters.model.topology import MeshTopology, mesh_topology
 from meshlab_filters.model.validation import validate_mesh
 
-__all__ = ["ConfidenceOptions", "PartConfidence", "part_confidence", "SIGNALS"]
+__all__ = ["ConfidenceOptions", "PartConfidence", "part_confidence", "inside_surface", "SIGNALS"]
 
 #: The signals, in the order they are reported.
 SIGNALS = ("inside", "explained", "distance", "area", "speed")
@@ -198,6 +198,41 @@ def _area_history_array(area_history) -> np.ndarray | None:
     return h
 
 
+def inside_surface(points, vertices, faces, topology: MeshTopology) -> np.ndarray:
+    """Which points are inside the closed surface: the nearest vertex's normal, the winding number where unsure.
+
+    A point whose nearest vertex is more than a median edge length away and
+    lies clearly along (``cos > 0.5``: outside) or against (``cos < -0.5``:
+    inside) that vertex's outward normal is decided by it; the others (near the
+    surface or beside a crease) by the generalised winding number (> 0.5), which
+    costs O(m) per point.
+
+    Parameters
+    ----------
+    points : (k, 3) ndarray of float64
+    vertices : (n, 3) ndarray of float64
+    faces : (m, 3) ndarray of int64
+    topology : MeshTopology
+        Of the same mesh (its normals and edges).
+
+    Returns
+    -------
+    (k,) ndarray of bool
+    """
+    from scipy.spatial import cKDTree
+
+    d, i = cKDTree(vertices).query(points)
+    n = topology.vertex_normals[i]
+    cos = np.einsum("ij,ij->i", points - vertices[i], n) / np.maximum(d, 1e-300)
+    e = topology.edges
+    edge = float(np.median(np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1))) if len(e) else 0.0
+    inside = cos < 0
+    unsure = (np.abs(cos) < 0.5) | (d < edge) | ~np.isfinite(cos) | (np.linalg.norm(n, axis=1) == 0)
+    if unsure.any():
+        inside[unsure] = winding_number(points[unsure], vertices, faces) > 0.5
+    return inside
+
+
 def part_confidence(vertices, faces, labels, skeleton: Skeleton, *, previous: Skeleton | None = None,
                     area_history=None, topology: MeshTopology | None = None,
                     options: ConfidenceOptions | None = None) -> PartConfidence:
@@ -237,8 +272,9 @@ def part_confidence(vertices, faces, labels, skeleton: Skeleton, *, previous: Sk
 
     Notes
     -----
-    Cost: one winding number of 77 points (O(77 m)) and the distance of every
-    vertex to the 19 bones (O(19 n)).
+    Cost: the distance of every vertex to the 19 bones (O(19 n)), a k-d tree
+    of the vertices and the winding number (O(m) each) of the few bone
+    samples near the surface (:func:`inside_surface`).
 
     References
     ----------
@@ -275,9 +311,9 @@ def part_confidence(vertices, faces, labels, skeleton: Skeleton, *, previous: Sk
     bone_part = np.array(BONE_PART_IDS)
     starts, ends = J[idx[:, 0]], J[idx[:, 1]]
 
-    # inside: joints and inner bone samples, one winding-number call
+    # inside: joints and inner bone samples
     samples = np.vstack([J] + [starts + t * (ends - starts) for t in _BONE_T])
-    inside = winding_number(samples, v, f) > 0.5
+    inside = inside_surface(samples, v, f, topology)
     joint_in, bone_in = inside[:len(J)], inside[len(J):].reshape(len(_BONE_T), len(BONES))
 
     # nearest bone of every vertex
