@@ -176,6 +176,8 @@ class _TrackingRun:
         self.position = {s: i for i, s in enumerate(self.stems)}
         #: frame index -> its final skeleton (or, for a failed frame, its prediction)
         self.known: dict[int, Skeleton] = {}
+        # area ratios (part order, rounded as in report.json) of the tracked frames: the confidence's history
+        self.known_areas: dict[int, np.ndarray] = {}
         # Loading, checking and the preset do not depend on other frames: with
         # workers > 1 they run ahead on a process pool while frames are tracked in order.
         self.pool = None
@@ -207,7 +209,11 @@ class _TrackingRun:
                     if frame_data.vertex_colors is not None:
                         tracker.color_model.update(frame_data.vertex_colors, np.load(output.labels_path(stem)))
                 self.known[k] = sk
+                e = output.frame_entry(stem) or {}
+                if "area_ratios" in e:
+                    self.known_areas[k] = np.array([float(e["area_ratios"][p]) for p in PART_NAMES])
         tracker.history = [self.known[k] for k in sorted(self.known) if k < i]
+        tracker.area_history = [self.known_areas[k] for k in sorted(self.known_areas) if k < i]
 
     def prefetch(self, i: int) -> None:
         """Submit the preparation of frame ``i`` and the next ones still to do to the pool."""
@@ -253,10 +259,17 @@ class _TrackingRun:
                 self.known[i] = tracker.predict()      # tracking continues from the prediction
             raise
         self.known[i] = result.skeleton
+        self.known_areas[i] = np.array([round(float(x), 6) for x in tracker.area_history[-1]])
         t3 = time.perf_counter()
         seg = result.segmentation
         labels_in = labels_on_input_vertices(input_vertices, data.vertices, seg.labels)
-        write_skeleton(output.skeleton_path(stem), result.skeleton)
+        conf = result.confidence.to_dict() if result.confidence is not None else None
+        written = result.skeleton
+        if conf is not None:
+            # the contract's optional per-part ``confidence`` key (joints and rotations unchanged)
+            written = result.skeleton.copy()
+            written.extra["confidence"] = conf["confidence"]
+        write_skeleton(output.skeleton_path(stem), written)
         atomic_save_npy(output.labels_path(stem), labels_in.astype(np.int64))
         adapter.save_mesh(output.mesh_path(stem),
                           MeshData(data.vertices, data.faces, vertex_colors=part_colors(seg.labels),
@@ -272,6 +285,8 @@ class _TrackingRun:
                 "fused_regions": ["+".join(g) for g in seg.fused_regions],
                 "missing_parts": list(seg.missing_parts), "realignments": result.iterations,
                 "moves": [round(m, 5) for m in result.moves], "converged": result.converged,
+                **({"confidence": conf["confidence"], "confidence_weakest": {p: w for p, w in conf["weakest"].items() if w},
+                    "uncertain_parts": list(result.confidence.uncertain())} if conf is not None else {}),
                 "timings": {"load": round(t1 - t0, 4), "preset": round(t2 - t1, 4),
                             "track": round(t3 - t2, 4), "save": round(t4 - t3, 4)}}
 

@@ -58,6 +58,10 @@ class FrameTrackingResult:
         Largest joint move of each realignment, as a fraction of body height.
     converged : bool
         The last move was below the tolerance.
+    confidence : PartConfidence or None
+        Per-part trust in the final skeleton and labels
+        (:func:`~meshlab_filters.tracking.confidence.part_confidence`; set by
+        :class:`SequenceTracker`, ``None`` from :func:`track_frame` alone).
     """
 
     skeleton: Skeleton
@@ -66,11 +70,14 @@ class FrameTrackingResult:
     iterations: int
     moves: list = field(default_factory=list)
     converged: bool = False
+    confidence: object = None
 
     def __repr__(self) -> str:
         mv = ", ".join(f"{m:.4f}" for m in self.moves)
         return (f"<FrameTrackingResult {self.iterations} realignments (moves/height: {mv or '-'}), "
-                f"converged={self.converged}, {self.segmentation!r}>")
+                f"converged={self.converged}, {self.segmentation!r}"
+                + (f", confidence min {min(self.confidence.confidence.values()):.2f}" if self.confidence is not None else "")
+                + ">")
 
 
 #: Inward cone of the segmentations made during the recursion: the default of
@@ -260,6 +267,10 @@ class SequenceTracker:
         Frame 1's templates and bone lengths, once the first frame is tracked.
     history : list of Skeleton
         The final skeleton of every frame so far.
+    area_history : list of (15,) ndarray
+        Area ratio of each part (part order) of every frame tracked here (the
+        reference of the confidence's ``area`` signal: the median of the last
+        :attr:`CONFIDENCE_AREA_FRAMES`).
 
     Examples
     --------
@@ -273,6 +284,10 @@ class SequenceTracker:
         self.color_model = ColorModel() if self.options.color else None
         self.reference: RealignmentReference | None = None
         self.history: list[Skeleton] = []
+        self.area_history: list[np.ndarray] = []
+
+    #: Frames of area history the confidence compares a part's area ratio with.
+    CONFIDENCE_AREA_FRAMES = 10
 
     def __repr__(self) -> str:
         return f"<SequenceTracker {len(self.history)} frames tracked, {self.options!r}>"
@@ -319,6 +334,14 @@ class SequenceTracker:
         if not self.history:
             # the reference of the sequence: frame 1's final segmentation and skeleton
             self.set_reference(v, f, result.skeleton, topology=topo)
+        from meshlab_filters.tracking.confidence import part_confidence
+
+        hist = self.area_history[-self.CONFIDENCE_AREA_FRAMES:]
+        result.confidence = part_confidence(v, f, result.segmentation.labels, result.skeleton,
+                                            previous=self.history[-1] if self.history else None,
+                                            area_history=np.array(hist) if hist else None, topology=topo)
+        ratios = result.segmentation.area_ratios
+        self.area_history.append(np.array([ratios[p] for p in PART_NAMES]))
         self.history.append(result.skeleton)
         if self.color_model is not None and vertex_colors is not None:
             self.color_model.update(vertex_colors, result.segmentation.labels, topo.vertex_areas)

@@ -98,6 +98,15 @@ def test_track_folder_writes_the_contract_output_and_resumes(sequence, tmp_path)
         assert float(r[1]) > 0 and sum(float(x) for x in r[2:]) == pytest.approx(1.0, abs=1e-4)
     report = json.loads((out / "report.json").read_text())
     assert all(report["stages"]["track"]["frames"][s]["status"] == "done" for s in stems)
+    # the optional per-part confidence: in each skeleton JSON and per frame in report.json
+    for stem in stems:
+        conf = json.loads((out / "skeletons" / f"{stem}.json").read_text())["confidence"]
+        rec = report["stages"]["track"]["frames"][stem]
+        assert set(conf) == set(PART_NAMES) and conf == rec["confidence"]
+        assert all(0.0 <= c <= 1.0 for c in conf.values())
+        assert min(conf.values()) >= 0.8, (stem, conf)          # tracked well: trusted everywhere
+        assert rec["uncertain_parts"] == []
+        assert read_skeleton(out / "skeletons" / f"{stem}.json").extra["confidence"] == conf
     # resume: nothing to do; then one frame lost is redone identically
     assert len(track_folder(frames, out, skeleton=init, preset="cleanup_then_segment", progress=False).skipped) == 4
     before = (out / "skeletons" / f"{stems[2]}.json").read_text()
@@ -106,6 +115,8 @@ def test_track_folder_writes_the_contract_output_and_resumes(sequence, tmp_path)
     assert s2.done == [stems[2]]
     after = read_skeleton(out / "skeletons" / f"{stems[2]}.json")
     assert np.allclose(after.joints, read_skeleton_text(before).joints, atol=1e-7)
+    # its confidence is computed as in the first run (previous skeleton and area history read back)
+    assert after.extra["confidence"] == pytest.approx(json.loads(before)["confidence"], abs=1e-6)
 
 
 def read_skeleton_text(text):
