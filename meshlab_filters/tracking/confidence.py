@@ -1,7 +1,7 @@
 """How much to trust each part of a tracked frame, from signals that need no ground truth.
 
 For every part of the body model, :func:`part_confidence` scores the frame's
-skeleton against the frame's surface and labels with five signals, each mapped
+skeleton against the frame's surface and labels with six signals, each mapped
 to [0, 1] by a smooth threshold relative to the body height or to the part
 itself:
 
@@ -24,7 +24,14 @@ itself:
     gains surface was lost or has taken a neighbour's.
 ``speed``
     The largest displacement of the part's joints since the previous skeleton,
-    as a fraction of the body height per frame.
+    as a fraction of the body height per frame (the default thresholds, 0.3 to
+    0.6 of the height, let a sprinter's foot through at 25 fps; lower them for
+    slow motion or a high frame rate).
+``twist`` (chest and body only)
+    Angle between the shoulder line and the hip line about the spine
+    (pelvis -> neck). A spine twists by some 45 degrees, with the pelvis
+    rarely more than 75; past 90 one side is swapped (the left arm tracked on
+    the right one, or the legs), which every other signal finds consistent.
 
 A part with no vertex gets 0. The signals that cannot be computed (no history,
 no previous skeleton) are left out (``None``). The confidence of a part is the
@@ -53,10 +60,10 @@ from meshlab_filters.model.skeleton import Skeleton
 from meshlab_filters.model.topology import MeshTopology, mesh_topology
 from meshlab_filters.model.validation import validate_mesh
 
-__all__ = ["ConfidenceOptions", "PartConfidence", "part_confidence", "inside_surface", "SIGNALS"]
+__all__ = ["ConfidenceOptions", "PartConfidence", "part_confidence", "inside_surface", "torso_twist_degrees", "SIGNALS"]
 
 #: The signals, in the order they are reported.
-SIGNALS = ("inside", "explained", "distance", "area", "speed")
+SIGNALS = ("inside", "explained", "distance", "area", "speed", "twist")
 _BONE_T = (0.25, 0.5, 0.75)
 
 
@@ -76,6 +83,8 @@ class ConfidenceOptions:
         Factor between the area ratio and its history's median (either way).
     speed_good, speed_bad : float
         Largest joint displacement per frame, as a fraction of the body height.
+    twist_good, twist_bad : float
+        Degrees between the shoulder and hip lines about the spine.
     """
 
     inside_good: float = 0.9
@@ -86,8 +95,10 @@ class ConfidenceOptions:
     distance_bad: float = 3.0
     area_good: float = 1.5
     area_bad: float = 2.5
-    speed_good: float = 0.2
-    speed_bad: float = 0.5
+    speed_good: float = 0.3
+    speed_bad: float = 0.6
+    twist_good: float = 75.0
+    twist_bad: float = 120.0
 
     def __post_init__(self):
         for f in fields(self):
@@ -97,7 +108,7 @@ class ConfidenceOptions:
         for name in ("inside", "explained"):
             if not 0 <= getattr(self, f"{name}_bad") < getattr(self, f"{name}_good") <= 1:
                 raise InvalidParameterError(f"ConfidenceOptions: expected 0 <= {name}_bad < {name}_good <= 1")
-        for name in ("distance", "area", "speed"):
+        for name in ("distance", "area", "speed", "twist"):
             if not getattr(self, f"{name}_good") < getattr(self, f"{name}_bad"):
                 raise InvalidParameterError(f"ConfidenceOptions: expected {name}_good < {name}_bad")
         if self.area_good < 1:
@@ -196,6 +207,25 @@ def _area_history_array(area_history) -> np.ndarray | None:
     if np.any(h[np.isfinite(h)] < 0) or np.any(np.isinf(h)):
         raise InvalidParameterError("area_history: expected area ratios >= 0 (NaN for unknown)")
     return h
+
+
+def torso_twist_degrees(skeleton: Skeleton) -> float | None:
+    """Angle (degrees, 0..180) between the shoulder line and the hip line seen along the spine.
+
+    Both lines (``r -> l`` shoulder, ``r -> l`` hip) are projected on the plane
+    normal to ``pelvis -> neck``; ``None`` when either projection vanishes.
+    """
+    spine = skeleton["neck"] - skeleton["pelvis"]
+    n = np.linalg.norm(spine)
+    if n == 0:
+        return None
+    u = spine / n
+    a = skeleton["l_shoulder"] - skeleton["r_shoulder"]
+    b = skeleton["l_hip"] - skeleton["r_hip"]
+    a, b = a - (a @ u) * u, b - (b @ u) * u
+    if np.linalg.norm(a) < 1e-9 * n or np.linalg.norm(b) < 1e-9 * n:
+        return None
+    return float(np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b)), a @ b)))
 
 
 def inside_surface(points, vertices, faces, topology: MeshTopology) -> np.ndarray:
@@ -323,6 +353,7 @@ def part_confidence(vertices, faces, labels, skeleton: Skeleton, *, previous: Sk
     total = topology.total_area if topology.total_area > 0 else 1.0
     ratios = areas[1:] / total
 
+    twist = torso_twist_degrees(skeleton)
     conf, scores, measures, weakest = {}, {}, {}, {}
     for p in PART_NAMES:
         pid = PART_IDS[p]
@@ -356,6 +387,9 @@ def part_confidence(vertices, faces, labels, skeleton: Skeleton, *, previous: Sk
         if previous is not None and height > 0:
             m["speed"] = float(np.linalg.norm(J[joints] - previous.joints[joints], axis=1).max() / height)
             s["speed"] = _falling(m["speed"], opt.speed_good, opt.speed_bad)
+        if p in ("chest", "body") and twist is not None:
+            m["twist"] = twist
+            s["twist"] = _falling(twist, opt.twist_good, opt.twist_bad)
         avail = {k: x for k, x in s.items() if x is not None}
         worst = min(avail, key=avail.get)
         conf[p] = float(avail[worst])

@@ -80,13 +80,30 @@ def test_speed_and_area_signals(frames):
     jumped = f2.skeleton.copy()
     jumped.joints = jumped.joints + 0.0                           # same pose, compared with a far previous one
     prev = f1.skeleton.copy()
-    prev.joints = prev.joints + np.array([0.6 * f1.height, 0, 0])
+    prev.joints = prev.joints + np.array([0.8 * f1.height, 0, 0])
     pc = part_confidence(f2.vertices, f2.faces, f2.labels, jumped, previous=prev)
     assert all(pc[p] == 0.0 and pc.weakest[p] == "speed" for p in PART_NAMES)
     hist = {"head": [0.5 * (f2.labels == PART_IDS["head"]).mean()] * 3}     # head used to be half as big
     pc = part_confidence(f2.vertices, f2.faces, f2.labels, f2.skeleton, area_history=hist)
     assert pc["head"] <= 0.5 and pc.weakest["head"] == "area"
     assert pc.scores["chest"]["area"] is None
+
+
+def test_arms_swapped_left_for_right_are_caught_by_the_torso_twist(frames):
+    """Swapped arms lie in arm surfaces: only the shoulder line turned against the hips shows it."""
+    f1 = frames[0]
+    bad = f1.skeleton.copy()
+    for j in ("shoulder", "elbow", "wrist", "hand_tip"):
+        i, k = JOINT_INDEX["l_" + j], JOINT_INDEX["r_" + j]
+        bad.joints[[i, k]] = bad.joints[[k, i]]
+    lab = f1.labels.copy()
+    for p in ("upper_arm", "lower_arm", "hand"):          # the labels follow the swapped skeleton
+        lab[f1.labels == PART_IDS["l_" + p]] = PART_IDS["r_" + p]
+        lab[f1.labels == PART_IDS["r_" + p]] = PART_IDS["l_" + p]
+    pc = part_confidence(f1.vertices, f1.faces, lab, bad)
+    assert pc.measures["chest"]["twist"] > 150 and pc["chest"] <= 0.5 and pc.weakest["chest"] == "twist"
+    good = part_confidence(f1.vertices, f1.faces, f1.labels, f1.skeleton)
+    assert good.measures["chest"]["twist"] < 30 and good.scores["head"]["twist"] is None
 
 
 def test_part_without_vertices_gets_zero(frames):
@@ -100,7 +117,7 @@ def test_part_without_vertices_gets_zero(frames):
     d = pc.to_dict()
     json.dumps(d)
     assert d["confidence"]["r_lower_arm"] == 0.0 and set(d["signals"]["head"]) == {
-        "inside", "explained", "distance", "area", "speed"}
+        "inside", "explained", "distance", "area", "speed", "twist"}
     assert pc.as_array().shape == (15,)
 
 
