@@ -3,7 +3,8 @@
 Plain functions on numpy arrays, no pymeshlab: triangle areas, area-weighted
 vertex normals, point-to-segment distances, the smallest rotation between two
 directions, the angle of a rotation and the least-squares rotation and rigid
-transform of corresponding points (Kabsch). Each exists once in the package:
+transform of corresponding points (Kabsch), the generalised winding number
+(is a point inside a closed surface). Each exists once in the package:
 the other subpackages call these.
 
 References
@@ -20,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["face_areas", "vertex_areas", "vertex_normals", "point_segment_distance", "rotation_between",
-           "rotation_angle_degrees", "best_rotation", "best_rigid_transform"]
+           "rotation_angle_degrees", "best_rotation", "best_rigid_transform", "winding_number"]
 
 
 def face_areas(vertices, faces) -> np.ndarray:
@@ -243,3 +244,43 @@ def best_rigid_transform(source, target, weights=None) -> tuple[np.ndarray, np.n
         mp, mq = (w @ P) / ws, (w @ Q) / ws
     R = best_rotation(P - mp, Q - mq, w)
     return R, mq - R @ mp
+
+
+def winding_number(points, vertices, faces) -> np.ndarray:
+    """Generalised winding number of ``points (k, 3)`` w.r.t. a closed mesh (1 inside, 0 outside).
+
+    Parameters
+    ----------
+    points : (k, 3) array_like of float
+    vertices : (n, 3) ndarray of float64
+    faces : (m, 3) ndarray of int64
+        Consistently oriented, outwards (an inward mesh gives -1 inside).
+
+    Returns
+    -------
+    (k,) ndarray of float64
+        About 1 inside, 0 outside and 0.5 on the surface; holes in the mesh
+        make it fractional near them, not wrong everywhere.
+
+    References
+    ----------
+    .. [1] A. Jacobson, L. Kavan, O. Sorkine-Hornung, "Robust inside-outside
+       segmentation using generalized winding numbers", SIGGRAPH 2013.
+    """
+    P = np.asarray(points, np.float64).reshape(-1, 3)
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64)
+    corners = [V[F[:, k]].T.copy() for k in range(3)]     # per corner: (3, m), one row per axis
+    out = np.zeros(len(P))
+    step = max(1, (1 << 20) // max(len(F), 1))            # chunks bound memory: ~20 arrays of step x m
+    for i in range(0, len(P), step):
+        Q = P[i:i + step]
+        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = [[c[d][None, :] - Q[:, d, None] for d in range(3)] for c in corners]
+        la = np.sqrt(ax * ax + ay * ay + az * az)
+        lb = np.sqrt(bx * bx + by * by + bz * bz)
+        lc = np.sqrt(cx * cx + cy * cy + cz * cz)
+        det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+        den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (bx * cx + by * cy + bz * cz) * la
+               + (cx * ax + cy * ay + cz * az) * lb)
+        out[i:i + step] = np.arctan2(det, den).sum(1) / (2 * np.pi)
+    return out
