@@ -70,3 +70,51 @@ def frames_dir(tmp_path_factory):
     d.chmod(0o555)
     yield d
     d.chmod(0o755)
+
+
+def ground_truth_run(seq, run, *, edit_skeleton=None, edit_labels=None, areas: bool = True):
+    """Write a 'track' output folder ``run`` from a synthetic sequence's ground truth (a perfect tracker).
+
+    ``skeletons/``, ``labels/``, ``meshes/`` (vertex colour = part colour, quality = part id) and, with
+    ``areas``, ``areas.csv``. ``edit_skeleton(stem, skeleton_dict)`` and ``edit_labels(stem, labels)``
+    return what is written instead (to put known defects in).
+    """
+    import csv
+    import json
+    import shutil
+
+    from meshlab_filters.io.run_folder import natural_key
+    from meshlab_filters.meshlab import adapter
+    from meshlab_filters.model.body_model import PART_IDS, PART_NAMES, part_color_table
+    from meshlab_filters.model.mesh_data import MeshData
+
+    for d in ("skeletons", "labels", "meshes"):
+        (run / d).mkdir(parents=True, exist_ok=True)
+    rows = []
+    for f in sorted((seq / "frames").glob("*.ply"), key=lambda p: natural_key(p.name)):
+        s = f.stem
+        gt_skeleton = seq / "gt" / "skeletons" / f"{s}.json"
+        if edit_skeleton is None:
+            shutil.copy(gt_skeleton, run / "skeletons" / f"{s}.json")
+        else:
+            sk = edit_skeleton(s, json.loads(gt_skeleton.read_text()))
+            (run / "skeletons" / f"{s}.json").write_text(json.dumps(sk))
+        labels = np.load(seq / "gt" / "labels" / f"{s}.npy")
+        if edit_labels is not None:
+            labels = edit_labels(s, labels)
+        np.save(run / "labels" / f"{s}.npy", labels)
+        m = adapter.load_mesh(f)
+        adapter.save_mesh(run / "meshes" / f"{s}.ply", MeshData(m.vertices, m.faces,
+                                                              vertex_colors=part_color_table()[labels] / 255.0,
+                                                              vertex_quality=labels.astype(float)))
+        tri = m.vertices[m.faces]
+        fa = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        fl = labels[m.faces[:, 0]]
+        total = fa.sum()
+        rows.append([s, total] + [fa[fl == PART_IDS[p]].sum() / total for p in PART_NAMES])
+    if areas:
+        with open(run / "areas.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["frame", "total_area", *PART_NAMES])
+            w.writerows(rows)
+    return run

@@ -21,6 +21,8 @@ from meshlab_filters.cli.main import build_parser, main
 from meshlab_filters.io.run_folder import natural_key
 from meshlab_filters.pipeline.run_frames import RunSummary
 
+from conftest import ground_truth_run
+
 REPO = Path(__file__).resolve().parents[2]
 
 #: subcommands that write files: each names its destination --out
@@ -41,26 +43,11 @@ def _shown_options(subparser) -> set:
 @pytest.fixture(scope="module")
 def gt_run(tmp_path_factory):
     """A small synthetic sequence and a 'track' output folder made from its ground truth."""
-    from meshlab_filters.meshlab import adapter
-    from meshlab_filters.model.body_model import part_color_table
-    from meshlab_filters.model.mesh_data import MeshData
     from meshlab_filters.synthetic import generate_sequence
 
     base = tmp_path_factory.mktemp("cli_run")
     seq = generate_sequence(base / "seq", motion="arm_swing", frames=5, vertices=3000, cameras=8, seed=3, progress=False)
-    run = base / "run"
-    for d in ("skeletons", "labels", "meshes"):
-        (run / d).mkdir(parents=True)
-    for f in sorted((seq / "frames").glob("*.ply"), key=lambda p: natural_key(p.name)):
-        s = f.stem
-        shutil.copy(seq / "gt" / "skeletons" / f"{s}.json", run / "skeletons" / f"{s}.json")
-        labels = np.load(seq / "gt" / "labels" / f"{s}.npy")
-        np.save(run / "labels" / f"{s}.npy", labels)
-        m = adapter.load_mesh(f)
-        adapter.save_mesh(run / "meshes" / f"{s}.ply", MeshData(m.vertices, m.faces,
-                                                              vertex_colors=part_color_table()[labels] / 255.0,
-                                                              vertex_quality=labels.astype(float)))
-    return seq, run
+    return seq, ground_truth_run(seq, base / "run", areas=False)
 
 
 def _copy_run(run: Path, dest: Path) -> Path:

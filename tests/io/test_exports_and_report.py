@@ -1,51 +1,26 @@
 """Results people can use: BVH (checked with an independent parser), MeshLab projects, previews, report."""
 from __future__ import annotations
 
-import csv
 import json
-import shutil
 
 import numpy as np
 import pytest
 
-from meshlab_filters.model.body_model import PART_IDS, PART_NAMES
 from meshlab_filters.cli.main import main
 from meshlab_filters.io.run_folder import natural_key
 from meshlab_filters.model.skeleton import read_skeleton
+
+from conftest import ground_truth_run
 
 
 @pytest.fixture(scope="module")
 def gt_run(tmp_path_factory):
     """A synthetic sequence, and a 'run' folder made from its ground truth (a perfect tracker)."""
-    from meshlab_filters.meshlab import adapter
-    from meshlab_filters.model.body_model import part_color_table
-    from meshlab_filters.model.mesh_data import MeshData
     from meshlab_filters.synthetic import generate_sequence
 
     base = tmp_path_factory.mktemp("gt_run")
     seq = generate_sequence(base / "seq", motion="arm_swing", frames=6, vertices=4000, cameras=8, seed=3, progress=False)
-    run = base / "run"
-    for d in ("skeletons", "labels", "meshes"):
-        (run / d).mkdir(parents=True)
-    rows = []
-    for f in sorted((seq / "frames").glob("*.ply"), key=lambda p: natural_key(p.name)):
-        s = f.stem
-        shutil.copy(seq / "gt" / "skeletons" / f"{s}.json", run / "skeletons" / f"{s}.json")
-        labels = np.load(seq / "gt" / "labels" / f"{s}.npy")
-        np.save(run / "labels" / f"{s}.npy", labels)
-        m = adapter.load_mesh(f)
-        adapter.save_mesh(run / "meshes" / f"{s}.ply", MeshData(m.vertices, m.faces, vertex_colors=part_color_table()[labels] / 255.0,
-                                                              vertex_quality=labels.astype(float)))
-        tri = m.vertices[m.faces]
-        fa = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        fl = labels[m.faces[:, 0]]
-        total = fa.sum()
-        rows.append([s, total] + [fa[fl == PART_IDS[p]].sum() / total for p in PART_NAMES])
-    with open(run / "areas.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["frame", "total_area", *PART_NAMES])
-        w.writerows(rows)
-    return seq, run
+    return seq, ground_truth_run(seq, base / "run")
 
 
 def _bvh_fk(mocap, frame):

@@ -3,7 +3,6 @@ pictures of the worst frames, a rotation headline that names the worst part and 
 from __future__ import annotations
 
 import base64
-import csv
 import html
 import io
 import json
@@ -13,7 +12,9 @@ import numpy as np
 import pytest
 
 from meshlab_filters.model.body_model import PART_COLORS, PART_IDS, PART_NAMES, UNASSIGNED_COLOR
-from meshlab_filters.io.run_folder import natural_key, record_stage
+from meshlab_filters.io.run_folder import record_stage
+
+from conftest import ground_truth_run
 
 STEMS = [f"frame_{k:04d}" for k in range(1, 7)]
 WRONG_ROTATION_FRAMES = STEMS[2:5]      # r_lower_arm registered 95° off
@@ -30,44 +31,28 @@ def _rot_x(deg):
 @pytest.fixture(scope="module")
 def flawed_run(tmp_path_factory):
     """A 'run' made from a synthetic sequence's ground truth, with known defects put in."""
-    from meshlab_filters.meshlab import adapter
-    from meshlab_filters.model.body_model import part_color_table
-    from meshlab_filters.model.mesh_data import MeshData
     from meshlab_filters.synthetic import generate_sequence
 
     base = tmp_path_factory.mktemp("flawed")
     seq = generate_sequence(base / "seq", motion="arm_swing", frames=6, vertices=4000, cameras=8, seed=3, progress=False)
     run = base / "run"
-    for d in ("skeletons", "labels", "meshes"):
-        (run / d).mkdir(parents=True)
-    rows = []
     rng = np.random.default_rng(0)
-    for f in sorted((seq / "frames").glob("*.ply"), key=lambda p: natural_key(p.name)):
-        s = f.stem
-        sk = json.loads((seq / "gt" / "skeletons" / f"{s}.json").read_text())
+    def edit_skeleton(s, sk):
         if s in WRONG_ROTATION_FRAMES:
             sk["rotations"]["r_lower_arm"] = (np.asarray(sk["rotations"]["r_lower_arm"]) @ _rot_x(95.0)).tolist()
         if s in UNMEASURED_FRAMES:
             del sk["rotations"]["l_hand"]
             sk["unmeasured_rotations"] = ["l_hand"]
-        (run / "skeletons" / f"{s}.json").write_text(json.dumps(sk))
-        labels = np.load(seq / "gt" / "labels" / f"{s}.npy")
+        return sk
+
+    def edit_labels(s, labels):
         if s == MISLABELLED_FRAME:
             leg = np.flatnonzero(labels == PART_IDS["r_upper_leg"])
             labels = labels.copy()
             labels[rng.choice(leg, int(0.4 * len(leg)), replace=False)] = PART_IDS["body"]
-        np.save(run / "labels" / f"{s}.npy", labels)
-        m = adapter.load_mesh(f)
-        adapter.save_mesh(run / "meshes" / f"{s}.ply", MeshData(m.vertices, m.faces, vertex_colors=part_color_table()[labels] / 255.0,
-                                                              vertex_quality=labels.astype(float)))
-        tri = m.vertices[m.faces]
-        fa = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        fl = labels[m.faces[:, 0]]
-        rows.append([s, fa.sum()] + [fa[fl == PART_IDS[p]].sum() / fa.sum() for p in PART_NAMES])
-    with open(run / "areas.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["frame", "total_area", *PART_NAMES])
-        w.writerows(rows)
+        return labels
+
+    ground_truth_run(seq, run, edit_skeleton=edit_skeleton, edit_labels=edit_labels)
     frames = {s: {"status": "done", "file": f"{s}.ply", "seconds": 0.5, "realignments": 8 if s == NOT_CONVERGED_FRAME else 2,
                   "moves": [0.01, 0.005] if s != NOT_CONVERGED_FRAME else [0.02] * 8,
                   "converged": s != NOT_CONVERGED_FRAME, "fused_regions": [], "missing_parts": [],
