@@ -30,7 +30,7 @@ import numpy as np
 
 from meshlab_filters.model.body_model import N_PARTS, part_color_table
 from meshlab_filters.errors import InvalidMeshError, MeshlabFiltersError
-from meshlab_filters.io.run_folder import LABELS_DIR, MESHES_DIR, SKELETONS_DIR
+from meshlab_filters.io.run_folder import LABELS_DIR, MESHES_DIR, SKELETONS_DIR, is_inside
 
 log = logging.getLogger(__name__)
 
@@ -42,14 +42,6 @@ FALLBACK = ".ply"
 
 class LabelledExportError(MeshlabFiltersError, ValueError):
     """An export of labelled input meshes was asked for with arguments that do not fit the run."""
-
-
-def _inside(child: Path, parent: Path) -> bool:
-    try:
-        child.relative_to(parent)
-        return True
-    except ValueError:
-        return False
 
 
 def labelled_name(input_path) -> str:
@@ -83,11 +75,11 @@ def plan_labelled_export(out_dir, dest=None, *, frames_dir=None) -> tuple:
     files = {p.stem: p for p in list_frames(frames_dir)}
     dest = Path(dest).absolute() if dest is not None else run.layout.labelled_dir
     real_dest, real_frames = Path(os.path.realpath(dest)), Path(os.path.realpath(frames_dir))
-    if _inside(real_dest, real_frames):
+    if is_inside(real_dest, real_frames):
         raise LabelledExportError(f"{dest}: inside the input folder {frames_dir}; expected a folder elsewhere "
                                   "(inputs are never written to)")
     for sub in (MESHES_DIR, LABELS_DIR, SKELETONS_DIR):
-        if _inside(real_dest, Path(os.path.realpath(run.path / sub))):
+        if is_inside(real_dest, Path(os.path.realpath(run.path / sub))):
             raise LabelledExportError(f"{dest}: inside the run's own {sub}/ folder; expected a folder of its own")
     if dest.exists() and not dest.is_dir():
         raise LabelledExportError(f"{dest}: expected a folder to write into, found a file")

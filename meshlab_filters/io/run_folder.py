@@ -42,7 +42,7 @@ log = logging.getLogger(__name__)
 __all__ = ["FRAME_EXTENSIONS", "SKELETONS_DIR", "LABELS_DIR", "MESHES_DIR", "AREAS_CSV", "REPORT_NAME", "REPORT_DIR",
            "PROJECTS_DIR", "SKELETON_LAYERS_DIR", "PREVIEWS_DIR", "LABELLED_DIR", "LOCK_NAME", "SequenceError",
            "RunLockedError", "natural_key", "list_frames", "versions", "parameters_hash", "RunLayout", "RunFolder",
-           "record_stage"]
+           "record_stage", "is_inside"]
 
 #: Extensions taken as frames (formats pymeshlab reads; JSON is left out: skeletons live beside frames).
 FRAME_EXTENSIONS = (".ply", ".obj", ".off", ".stl", ".vmi", ".ptx", ".gltf", ".glb", ".3ds", ".dae", ".wrl",
@@ -139,7 +139,8 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
-def _inside(child: Path, parent: Path) -> bool:
+def is_inside(child: Path, parent: Path) -> bool:
+    """Whether path ``child`` is ``parent`` or lies below it (lexically: resolve links first if they matter)."""
     try:
         child.relative_to(parent)
         return True
@@ -278,7 +279,7 @@ class RunFolder(RunLayout):
     def __init__(self, path, *, input_dir=None, command: str, parameters: dict | None = None, lock: bool = True):
         super().__init__(Path(path).resolve())
         self.input_dir = Path(input_dir).resolve() if input_dir is not None else None
-        if self.input_dir is not None and _inside(self.path, self.input_dir):
+        if self.input_dir is not None and is_inside(self.path, self.input_dir):
             raise SequenceError(f"output folder {self.path} is inside the input folder {self.input_dir}; "
                                 "the input folder is never written to: choose another --out")
         self.command = command
@@ -444,7 +445,7 @@ def record_stage(out_dir, name: str, *, parameters: dict, seconds: float | None 
     outs = []
     for o in outputs:
         o = Path(o).resolve()
-        outs.append(str(o.relative_to(path)) if _inside(o, path) else str(o))
+        outs.append(str(o.relative_to(path)) if is_inside(o, path) else str(o))
     if outs:
         entry["outputs"] = outs
     entry = json.loads(json.dumps(entry, default=str))
