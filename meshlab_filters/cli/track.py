@@ -66,6 +66,8 @@ def run(args) -> int:
     summary = track_folder(args.frames_dir, args.out, **track_options(args), progress=progress_wanted(args))
     out = RunLayout(args.out)
     log.info("track: %s -> %s (skeletons/, labels/, meshes/, areas.csv)", frames_summary(summary, "tracked"), out.path)
+    for sentence in _tracking_events(out):
+        log.info("track: %s", sentence)
     for stem, why in summary.failed.items():
         log.warning("frame %s failed: %s", stem, why)
     failures = failures_summary(summary, "tracked")
@@ -73,3 +75,16 @@ def run(args) -> int:
         (log.warning if summary.exit_status == 0 else log.error)("track: %s (details in %s)", failures,
                                                                  out.report_json)
     return summary.exit_status
+
+
+def _tracking_events(out: RunLayout) -> list:
+    """What the tracker recovered and where it is unsure, from the run's ``report.json`` (nothing if unreadable)."""
+    import json
+
+    try:
+        report = json.loads(out.report_json.read_text())
+    except (OSError, ValueError):
+        return []
+    from meshlab_filters.io.write_report import tracking_events_sentences
+
+    return tracking_events_sentences(report)

@@ -269,7 +269,7 @@ def worst_frames(run: RunData, gt: dict | None = None, *, count: int = 3) -> lis
 
     With ground truth the worst are those of lowest label accuracy; without,
     frames whose tracking did not converge (largest last move first), then
-    frames with a part missing; with neither, the middle and last frames.
+    frames with a part missing, then those with most uncertain parts; with none, the middle and last frames.
     Only frames with a skeleton are picked (a picture needs one).
     """
     layout = RunLayout(run.path)
@@ -285,9 +285,10 @@ def worst_frames(run: RunData, gt: dict | None = None, *, count: int = 3) -> lis
         def badness(s):
             e = frames.get(s) or {}
             moves = e.get("moves") or [0.0]
-            return (e.get("converged") is False, len(e.get("missing_parts") or ()), float(moves[-1]))
+            return (e.get("converged") is False, len(e.get("missing_parts") or ()), len(e.get("uncertain_parts") or ()),
+                    float(moves[-1]))
 
-        ranked = sorted((s for s in have if badness(s)[:2] != (False, 0)), key=badness, reverse=True)
+        ranked = sorted((s for s in have if badness(s)[:3] != (False, 0, 0)), key=badness, reverse=True)
         if not ranked:
             ranked = [have[len(have) // 2], have[-1]]
     pick = [have[0]] + [s for s in ranked if s != have[0]][:count]
@@ -672,6 +673,12 @@ def _picture_caption(s: str, run: RunData, gt: dict | None, frames: dict) -> str
         bits.append(f"tracking did not converge ({e.get('realignments')} realignments)")
     if e.get("missing_parts"):
         bits.append("missing parts: " + ", ".join(e["missing_parts"]))
+    said = recovery_sentence(e.get("recovery") or {})
+    if said:
+        bits.append(said)
+    if e.get("uncertain_parts"):
+        conf = e.get("confidence") or {}
+        bits.append("uncertain: " + ", ".join(f"{p} ({conf[p]:.2f})" if p in conf else p for p in e["uncertain_parts"]))
     if e.get("fused_regions"):
         touching = [g for g in e["fused_regions"] if g != "l_leg+r_leg"]
         if touching:
@@ -708,6 +715,7 @@ def _findings(run: RunData, gt: dict | None, report: dict, rot: dict) -> list:
                        + f": {_ranges(nc, stems)}")
         elif any("converged" in (frames.get(s) or {}) for s in stems):
             out.append(f"tracking converged in every frame ({n - len(failed)} tracked)")
+        out += tracking_events_sentences(report, stems)
     acc = (gt or {}).get("accuracy") or {}
     if acc:
         overall = {s: a["overall"] for s, a in acc.items() if np.isfinite(a["overall"])}
@@ -793,6 +801,75 @@ def _rotation_table(run: RunData, rot: dict) -> str:
             "missing or too small, or no chain of accepted registrations reached frame 1)"
             + (", and the error against ground truth" if per else "") + ".</p>"
             f"<table>{head}{''.join(body)}</table>")
+
+
+def recovery_sentence(recovery: dict) -> str:
+    """One clause for a frame's ``recovery`` record: ``"r_arm, l_leg found again from the surface; ..."``."""
+    bits = []
+    if recovery.get("moved"):
+        bits.append(f"skeleton moved back onto the body ({100 * recovery['moved']:.0f} % of the height)")
+    if recovery.get("swapped"):
+        bits.append("left and right " + " and ".join(recovery["swapped"]) + " exchanged")
+    if recovery.get("limbs"):
+        bits.append(", ".join(recovery["limbs"]) + " found again from the surface")
+    if recovery.get("turned"):
+        bits.append(", ".join(recovery["turned"]) + " turned to fit the surface")
+    return "; ".join(bits)
+
+
+def tracking_events_sentences(report: dict, stems: list | None = None) -> list:
+    """Sentences on what the tracker did beyond the thesis's recursion: recoveries and uncertain parts.
+
+    Parameters
+    ----------
+    report : dict
+        A run's ``report.json`` (its ``track`` frames' ``recovery`` and ``uncertain_parts``).
+    stems : list of str, optional
+        Frame order (default: the recorded frames in natural order).
+    """
+    frames = _track_frames(report)
+    if stems is None:
+        from meshlab_filters.io.run_folder import natural_key
+
+        stems = sorted(frames, key=natural_key)
+    out = []
+    n = len(stems)
+    lost = [s for s in stems if {"moved", "swapped"} & set((frames.get(s) or {}).get("recovery") or {})]
+    if lost:
+        out.append(f"the skeleton was lost and put back (moved onto the body or left/right exchanged) in "
+                   f"{_count(len(lost), 'frame')} of {n}: {_ranges(lost, stems)}")
+    found = [s for s in stems if ((frames.get(s) or {}).get("recovery") or {}).get("limbs")]
+    if found:
+        out.append(f"limbs found again from the surface (their prediction was off) in {_count(len(found), 'frame')} "
+                   f"of {n}: {_ranges(found, stems)}")
+    unc = [s for s in stems if (frames.get(s) or {}).get("uncertain_parts")]
+    if unc:
+        from collections import Counter
+
+        parts = Counter(p for s in unc for p in frames[s]["uncertain_parts"]).most_common(3)
+        out.append(f"parts uncertain (confidence below 0.5) in {_count(len(unc), 'frame')} of {n}: "
+                   f"{_ranges(unc, stems)} (most often " + ", ".join(f"{p} in {k}" for p, k in parts) + ")")
+    return out
+
+
+def _events_table(run: RunData, report: dict) -> str:
+    frames = _track_frames(report)
+    rows = []
+    for s in run.stems:
+        e = frames.get(s) or {}
+        rec, unc = recovery_sentence(e.get("recovery") or {}), e.get("uncertain_parts") or []
+        if not rec and not unc:
+            continue
+        conf = e.get("confidence") or {}
+        weak = e.get("confidence_weakest") or {}
+        u = ", ".join(f"{p} {conf.get(p, float('nan')):.2f}" + (f" ({weak[p]})" if weak.get(p) else "") for p in unc)
+        rows.append(f"<tr><td>{html.escape(s)}</td><td>{html.escape(rec or '-')}</td><td>{html.escape(u or '-')}</td></tr>")
+    if not rows:
+        return ""
+    return ("<h3>Frames where tracking recovered or is uncertain</h3><p class='caption'>Recovery: what the tracker "
+            "corrected in the frame's starting skeleton from the surface before its recursion. Uncertain: parts whose "
+            "confidence (the weakest of its signals, named in brackets) is below 0.5.</p>"
+            "<table><tr><th>frame</th><th>recovery</th><th>uncertain parts (confidence)</th></tr>" + "".join(rows) + "</table>")
 
 
 def _tracking_table(run: RunData, report: dict) -> str:
@@ -918,7 +995,7 @@ def write_report(out_dir, *, gt_dir=None, output_dir=None, pictures: int = 3) ->
         by_section[section].append(figure(name, title, caption, png))
     if gt:
         by_section["segmentation"].append(_per_part_table(gt))
-    by_section["tracking"].insert(0, _tracking_table(run, report))
+    by_section["tracking"].insert(0, _tracking_table(run, report) + _events_table(run, report))
     by_section["rotations"].insert(0, f"<p><b>{html.escape(rot['headline'])}</b></p>")
     by_section["rotations"].append(_rotation_table(run, rot))
 

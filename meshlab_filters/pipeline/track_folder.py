@@ -285,6 +285,7 @@ class _TrackingRun:
                 "fused_regions": ["+".join(g) for g in seg.fused_regions],
                 "missing_parts": list(seg.missing_parts), "realignments": result.iterations,
                 "moves": [round(m, 5) for m in result.moves], "converged": result.converged,
+                **({"recovery": tracker.recovery[-1]} if tracker.recovery and tracker.recovery[-1] else {}),
                 **({"confidence": conf["confidence"], "confidence_weakest": {p: w for p, w in conf["weakest"].items() if w},
                     "uncertain_parts": list(result.confidence.uncertain())} if conf is not None else {}),
                 "timings": {"load": round(t1 - t0, 4), "preset": round(t2 - t1, 4),

@@ -80,6 +80,33 @@ class TrackingOptions(Options):
         (``edges`` of :func:`~meshlab_filters.skeleton.realign_to_segmentation.realign_skeleton`)
         when the ring can be trusted (the arm fused with nothing and not lying against
         the trunk or a leg: ``track_frame.trusted_ring_parts``).
+    recover_limbs : bool
+        Before each frame's recursion, find the free limbs again from the surface
+        (:mod:`~meshlab_filters.tracking.find_limbs_from_extremities`: geodesic extremities
+        assigned to the limbs by their roots, joints at the bands calibrated on frame 1) and start
+        every limb whose found joints are farther than ``recover_distance`` from the prediction
+        from the found ones. Real motion at 10 fps moves a hand up to a third of the body height
+        between frames; no prediction follows that. A limb touching the body has no extremity
+        and keeps its prediction.
+    reanchor_trunk : bool
+        Before each frame's recursion, move the starting skeleton back onto the body when the
+        surface's centroid is farther than 8 % of the height from where the trunk puts it on frame 1
+        (:func:`~meshlab_filters.tracking.reanchor_trunk.reanchor_trunk`: a wrong frame, a jump).
+    correct_sides : bool
+        Before each frame's recursion, exchange left and right arms (or legs) that sit on the wrong
+        side of the facing direction the feet give
+        (:func:`~meshlab_filters.tracking.reanchor_trunk.correct_sides`).
+    fit_limbs_to_surface : bool
+        Before each frame's recursion, turn each limb bone (shoulder or hip down) whose tube of the
+        limb's radius (frame 1) fits the surface clearly worse than another direction's
+        (:mod:`~meshlab_filters.tracking.fit_limbs_to_surface`): a forearm against the chest keeps
+        its place on the arm's surface instead of sinking into the trunk. Off by default: in a visual
+        hull a forearm pressed against the chest is swallowed by the hull, so the true bone's tube
+        fits worse than a wrong one (CMU wash: 0.8-1.4 radii against 0.4-0.6), see
+        docs/benchmarks/real_motion.md.
+    recover_distance : float
+        Fraction of the body height a found limb joint must differ from the prediction by to
+        replace it (> 0).
     fused_limb_skeletons : bool
         When limbs are fused, re-extract the skeletons of the touching limbs
         from geodesic bands (thesis 4.3.1,
@@ -111,6 +138,11 @@ class TrackingOptions(Options):
     realignment_inward_cosine: float = 0.35
     follow_fused_extremities: bool = False
     aim_at_rings: bool = True
+    recover_limbs: bool = True
+    reanchor_trunk: bool = True
+    correct_sides: bool = True
+    fit_limbs_to_surface: bool = False
+    recover_distance: float = 0.04
     fused_limb_skeletons: bool = False
     segmentation: SegmentationOptions = field(default_factory=SegmentationOptions)
     realignment: RealignmentOptions = field(default_factory=_tracking_realignment)
@@ -118,7 +150,8 @@ class TrackingOptions(Options):
     def __post_init__(self):
         check_choice(self, "predictor", self.predictor, PREDICTORS)
         for name in ("color", "realign", "hold_second_frame", "follow_fused_extremities", "aim_at_rings",
-                     "fused_limb_skeletons"):
+                     "fused_limb_skeletons", "recover_limbs", "reanchor_trunk", "correct_sides",
+                     "fit_limbs_to_surface"):
             object.__setattr__(self, name, check_bool(self, name, getattr(self, name)))
         for name in ("max_iterations", "fused_iterations"):
             object.__setattr__(self, name, check_int(self, name, getattr(self, name), 0))
@@ -126,6 +159,8 @@ class TrackingOptions(Options):
         object.__setattr__(self, "fused_max_correction", check_number(self, "fused_max_correction",
                                                                       self.fused_max_correction, 0.0,
                                                                       include_low=False, allow_inf=True))
+        object.__setattr__(self, "recover_distance", check_number(self, "recover_distance", self.recover_distance,
+                                                                  0.0, include_low=False))
         object.__setattr__(self, "realignment_inward_cosine",
                            check_number(self, "realignment_inward_cosine", self.realignment_inward_cosine, -1.0, 1.0))
         for name, cls in (("segmentation", SegmentationOptions), ("realignment", RealignmentOptions)):

@@ -231,6 +231,19 @@ def trusted_ring_parts(seg: SegmentationResult, topology: MeshTopology, *, min_c
     return tuple(out)
 
 
+#: The limb parts of each limb of :data:`~meshlab_filters.tracking.find_limbs_from_extremities.LIMB_CHAINS`.
+_LIMB_PARTS = {"head": ("head",), "l_arm": ("l_upper_arm", "l_lower_arm", "l_hand"),
+               "r_arm": ("r_upper_arm", "r_lower_arm", "r_hand"),
+               "l_leg": ("l_upper_leg", "l_lower_leg", "l_foot"), "r_leg": ("r_upper_leg", "r_lower_leg", "r_foot")}
+
+
+def _kdtree(v, topo: MeshTopology):
+    """The frame's k-d tree of vertices, shared with the realignment through the topology's cache."""
+    from meshlab_filters.segmentation._kernels import cached_kdtree
+
+    return cached_kdtree(v, cache=topo.cache)
+
+
 def _limbs_fused(seg: SegmentationResult) -> bool:
     return any(set(g) != {"l_leg", "r_leg"} for g in seg.fused_regions)
 
@@ -285,6 +298,11 @@ class SequenceTracker:
         self.reference: RealignmentReference | None = None
         self.history: list[Skeleton] = []
         self.area_history: list[np.ndarray] = []
+        self.band_distances: dict | None = None
+        self.centroid_offset: np.ndarray | None = None
+        self.tube_radii = None
+        self.recovery: list[dict] = []
+        self._motion_start = 0
 
     #: Frames of area history the confidence compares a part's area ratio with.
     CONFIDENCE_AREA_FRAMES = 10
@@ -295,7 +313,8 @@ class SequenceTracker:
     def predict(self) -> Skeleton:
         """The starting skeleton of the next frame."""
         lengths = self.reference.lengths if self.reference is not None else None
-        return predict_skeleton(self.history[-4:], method=self.options.predictor, lengths=lengths)
+        recent = self.history[max(self._motion_start, len(self.history) - 4):] or self.history[-1:]
+        return predict_skeleton(recent, method=self.options.predictor, lengths=lengths)
 
     def set_reference(self, vertices, faces, skeleton: Skeleton, topology: MeshTopology | None = None) -> None:
         """Make the sequence's reference (templates, bone lengths) from frame 1 and its skeleton.
@@ -307,6 +326,50 @@ class SequenceTracker:
         recursion = self.options.segmentation.replace(inward_cosine=self.options.realignment_inward_cosine)
         labels = segment_by_skeleton(vertices, faces, skeleton, topology=topo, options=recursion).labels
         self.reference = realignment_reference(vertices, labels, skeleton, vertex_areas=topo.vertex_areas)
+        if self.options.recover_limbs or self.options.reanchor_trunk:
+            from meshlab_filters.tracking.find_limbs_from_extremities import calibrated_band_distances
+
+            from meshlab_filters.tracking.reanchor_trunk import centroid_offset
+
+            self.band_distances = calibrated_band_distances(np.asarray(vertices, np.float64), skeleton, topo,
+                                                            lengths=self.reference.lengths)
+            self.centroid_offset = centroid_offset(vertices, topo.vertex_areas, skeleton)
+        if self.options.fit_limbs_to_surface:
+            from meshlab_filters.tracking.fit_limbs_to_surface import tube_radii
+
+            self.tube_radii = tube_radii(vertices, labels, skeleton)
+
+    def _recover(self, v, start: Skeleton, topo: MeshTopology, opts: TrackingOptions) -> tuple[Skeleton, dict]:
+        """The start of a frame checked against its surface: trunk on the body, sides, free limbs (``recover_limbs``)."""
+        from meshlab_filters.tracking.find_limbs_from_extremities import recover_limbs
+        from meshlab_filters.tracking.reanchor_trunk import correct_sides, reanchor_trunk
+
+        out: dict = {}
+        if opts.reanchor_trunk and self.centroid_offset is not None:
+            moved, gap = reanchor_trunk(v, topo.vertex_areas, start, self.centroid_offset)
+            if moved is not start:
+                start = moved
+                out["moved"] = round(gap, 4)
+        if opts.correct_sides:
+            start, swapped = correct_sides(start)
+            if swapped:
+                out["swapped"] = list(swapped)
+        if opts.recover_limbs:
+            found, limbs = recover_limbs(v, start, topo, lengths=self.reference.lengths,
+                                         band_distances=self.band_distances, min_distance=opts.recover_distance)
+            if limbs:
+                out["limbs"] = list(limbs)
+                start = found
+        if opts.fit_limbs_to_surface and self.tube_radii is not None:
+            from meshlab_filters.tracking.fit_limbs_to_surface import fit_limbs_to_surface
+
+            free = {p for limb in out.get("limbs", ()) for p in _LIMB_PARTS[limb]}
+            fitted, turned = fit_limbs_to_surface(v, start, self.tube_radii, tree=_kdtree(v, topo),
+                                                  parts=[p for p in self.tube_radii.radii if p not in free])
+            if turned:
+                out["turned"] = list(turned)
+                start = fitted
+        return start, out
 
     def skip(self, skeleton: Skeleton) -> None:
         """Record a frame tracked elsewhere (resume) or a failed frame's prediction."""
@@ -329,6 +392,14 @@ class SequenceTracker:
         if len(self.history) == 1 and not opts.hold_second_frame:
             # frame 2 starts from frame 1's pose: no motion prediction to trust yet
             opts = opts.replace(fused_iterations=opts.max_iterations, fused_max_correction=math.inf)
+        recovery: dict = {}
+        if self.history and (opts.recover_limbs or opts.reanchor_trunk or opts.correct_sides
+                             or opts.fit_limbs_to_surface):
+            start, recovery = self._recover(v, start, topo, opts)
+        self.recovery.append(recovery)
+        if "swapped" in recovery:
+            # the motion before this frame was a wrong skeleton's: predict from here on
+            self._motion_start = len(self.history)
         result = track_frame(v, f, start, reference=self.reference, previous=self.history[-1] if self.history else None,
                              topology=topo, vertex_colors=vertex_colors, color_model=self.color_model, options=opts)
         if not self.history:

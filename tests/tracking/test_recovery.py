@@ -1,0 +1,137 @@
+"""Tracking that finds lost limbs again: extremities, limb bands, trunk re-anchoring, sides (issue 18).
+
+The sequence is real captured motion (the CMU walk shipped with the package) on the procedural body,
+small (4,000 vertices) so that the whole module runs in well under a minute.
+"""
+from __future__ import annotations
+
+from importlib.resources import files
+
+import numpy as np
+import pytest
+
+from meshlab_filters.errors import InvalidParameterError
+from meshlab_filters.model.body_model import JOINT_INDEX
+from meshlab_filters.model.topology import mesh_topology
+from meshlab_filters.tracking.find_limbs_from_extremities import (LIMB_CHAINS, calibrated_band_distances,
+                                                                  find_extremities, limb_hypotheses, recover_limbs)
+from meshlab_filters.tracking.reanchor_trunk import centroid_offset, correct_sides, reanchor_trunk
+from meshlab_filters.tracking.track_frame import SequenceTracker
+
+WALK = files("meshlab_filters.synthetic") / "data" / "cmu_07_06_walk.bvh"
+N_FRAMES = 9
+
+
+@pytest.fixture(scope="module")
+def walk():
+    from meshlab_filters.synthetic import generate_frame
+
+    return [generate_frame(k, motion="bvh", bvh=WALK, frames=N_FRAMES, vertices=4000) for k in range(1, N_FRAMES + 1)]
+
+
+def _worst(skel, truth) -> float:
+    return float((np.linalg.norm(skel.joints - truth.joints, axis=1)).max() / truth.height())
+
+
+def _swap_arms(s):
+    out = s.copy()
+    for n in ("shoulder", "elbow", "wrist", "hand_tip"):
+        a, b = JOINT_INDEX["l_" + n], JOINT_INDEX["r_" + n]
+        out.joints[[a, b]] = s.joints[[b, a]]
+    return out
+
+
+def _shifted(s, fraction=0.2):
+    out = s.copy()
+    d = np.array([1.0, 0.0, 0.3])
+    out.joints = out.joints + fraction * s.height() * d / np.linalg.norm(d)
+    return out
+
+
+def test_extremities_are_the_five_tips(walk):
+    """The walk's limbs are apart: the five tips (head, hands, feet) are the geodesic extremities."""
+    for fr in walk[::4]:
+        topo = mesh_topology(fr.vertices, fr.faces)
+        ext = find_extremities(fr.vertices, fr.skeleton, topo)
+        tips = fr.vertices[ext.vertices]
+        for joint in ("head_top", "l_hand_tip", "r_hand_tip", "l_toe", "r_toe"):
+            d = np.linalg.norm(tips - fr.skeleton[joint], axis=1).min() / fr.height
+            assert d < 0.08, (fr.stem, joint, d, ext)
+
+
+def test_limbs_found_from_the_previous_pose(walk):
+    """From the previous frame's skeleton, the limbs of the next frame are found to within a few % of
+    the height (measured: median 1-2 %, worst ~6 % at 30,000 vertices; this mesh is 7x coarser)."""
+    f1 = walk[0]
+    t1 = mesh_topology(f1.vertices, f1.faces)
+    lengths = f1.skeleton.bone_lengths()
+    bands = calibrated_band_distances(f1.vertices, f1.skeleton, t1, lengths=lengths)
+    assert set(bands) == {j for c in LIMB_CHAINS.values() for j in c[1:]} - {"head_top"}
+    errors, found = [], 0
+    for prev, fr in zip(walk[:-1], walk[1:]):
+        topo = mesh_topology(fr.vertices, fr.faces)
+        hyp = limb_hypotheses(fr.vertices, prev.skeleton, topo, lengths=lengths, band_distances=bands)
+        assert set(hyp) <= {"l_arm", "r_arm", "l_leg", "r_leg"}, (fr.stem, hyp)
+        found += len(hyp)
+        for h in hyp.values():
+            errors += [np.linalg.norm(p - fr.skeleton[j]) / fr.height for j, p in h.joints.items()]
+    # a hand swinging against the thigh of this coarse hull is no extremity: most limbs, not all, are found
+    assert found >= 0.75 * 4 * (len(walk) - 1), found
+    assert np.median(errors) < 0.03 and max(errors) < 0.10, (np.median(errors), max(errors))
+
+
+def test_sides_checked_against_the_feet(walk):
+    for fr in walk:
+        same, swapped = correct_sides(fr.skeleton)
+        assert swapped == () and same is fr.skeleton         # never on a right skeleton
+    bad = _swap_arms(walk[3].skeleton)
+    fixed, swapped = correct_sides(bad)
+    assert swapped == ("arms",)
+    np.testing.assert_allclose(fixed.joints, walk[3].skeleton.joints)
+
+
+def test_trunk_reanchored_after_a_shift(walk):
+    f1, fr = walk[0], walk[4]
+    ref = centroid_offset(f1.vertices, mesh_topology(f1.vertices, f1.faces).vertex_areas, f1.skeleton)
+    areas = mesh_topology(fr.vertices, fr.faces).vertex_areas
+    same, gap = reanchor_trunk(fr.vertices, areas, fr.skeleton, ref)
+    assert same is fr.skeleton and gap < 0.05
+    moved, gap = reanchor_trunk(fr.vertices, areas, _shifted(fr.skeleton), ref)
+    assert gap > 0.15
+    assert _worst(moved, fr.skeleton) < 0.05
+
+
+def test_recover_limbs_keeps_a_right_start(walk):
+    f1 = walk[0]
+    bands = calibrated_band_distances(f1.vertices, f1.skeleton, mesh_topology(f1.vertices, f1.faces))
+    fr = walk[2]
+    same, limbs = recover_limbs(fr.vertices, fr.skeleton, mesh_topology(fr.vertices, fr.faces),
+                                band_distances=bands, min_distance=0.08)
+    assert limbs == () and same is fr.skeleton
+
+
+def test_tracking_recovers_from_a_shifted_frame(walk):
+    """The issue's recovery test with the whole skeleton of one frame shifted by 20 % of the height:
+    within 3 frames the worst joint is back under 10 %; without the recovery it stays off (checked, so
+    that this test can fail). The other two corruptions of the issue are measured on the 30,000-vertex
+    real-motion sequences by benchmarks/bench_recovery.py (this coarse hull fuses the hands with the
+    thighs, where they are not always recovered)."""
+    def run(**options):
+        tr = SequenceTracker(**options)
+        for k, fr in enumerate(walk[:4]):
+            tr.track(fr.vertices, fr.faces, initial_skeleton=fr.skeleton if k == 0 else None)
+        tr.history[-1] = _shifted(tr.history[-1])
+        return [_worst(tr.track(fr.vertices, fr.faces).skeleton, fr.skeleton) for fr in walk[4:7]], tr
+
+    worst, tr = run()
+    assert worst[-1] < 0.10, (worst, tr.recovery[-3:])
+    assert "moved" in tr.recovery[-3], tr.recovery
+    off, _ = run(recover_limbs=False, reanchor_trunk=False, correct_sides=False)
+    assert max(off) > 0.10, off
+
+
+def test_bad_options():
+    with pytest.raises(InvalidParameterError, match="recover_distance"):
+        SequenceTracker(recover_distance=0.0)
+    with pytest.raises(InvalidParameterError, match="recover_limbs"):
+        SequenceTracker(recover_limbs="yes")
