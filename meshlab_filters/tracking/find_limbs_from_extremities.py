@@ -382,7 +382,7 @@ def calibrated_band_distances(vertices, skeleton: Skeleton, topology: MeshTopolo
 
 def recover_limbs(vertices, skeleton: Skeleton, topology: MeshTopology, *, lengths: dict | None = None,
                   band_distances: dict | None = None, min_distance: float = 0.04,
-                  max_samples: int = 3000, far_offset: float = 0.25) -> tuple[Skeleton, tuple[str, ...]]:
+                  max_samples: int = 3000) -> tuple[Skeleton, tuple[str, ...]]:
     """Replace each free limb of ``skeleton`` that its extremity places elsewhere by the found one.
 
     Parameters
@@ -397,14 +397,11 @@ def recover_limbs(vertices, skeleton: Skeleton, topology: MeshTopology, *, lengt
         Calibration of the bands (:func:`calibrated_band_distances` on the reference frame).
     min_distance : float
         A limb is replaced when one of its found joints is farther than this fraction of the body
-        height from the skeleton's, and the surface is no worse explained with it
-        (:func:`explained_distance` over ``max_samples`` vertices): a tip taken from another limb
-        leaves this limb's own surface far from every bone.
+        height from the skeleton's, and the surface near the limb's old and new places is no worse
+        explained with it (:func:`explained_distance` over those of ``max_samples`` vertices within
+        15 % of the height of either): a tip taken from another limb leaves this limb's own surface
+        far from every bone.
     max_samples : int
-    far_offset : float
-        A limb whose tip would move farther than this fraction of the body height is replaced only
-        when most of its predicted bones are outside the body (it was lost, not merely apart from
-        its tip: two feet together offer one tip).
 
     Returns
     -------
@@ -415,9 +412,7 @@ def recover_limbs(vertices, skeleton: Skeleton, topology: MeshTopology, *, lengt
     """
     v = np.asarray(vertices, np.float64)
     h = skeleton.height()
-    ext = find_extremities(v, skeleton, topology)
-    hyp = limb_hypotheses(v, skeleton, topology, lengths=lengths, band_distances=band_distances, extremities=ext)
-    tips = v[ext.vertices]
+    hyp = limb_hypotheses(v, skeleton, topology, lengths=lengths, band_distances=band_distances)
     out = skeleton
     done = []
     sample = v[np.linspace(0, len(v) - 1, min(len(v), max_samples)).astype(np.int64)]
@@ -425,21 +420,11 @@ def recover_limbs(vertices, skeleton: Skeleton, topology: MeshTopology, *, lengt
         d = max(np.linalg.norm(p - skeleton[j]) for j, p in hy.joints.items()) / h
         if d <= min_distance:
             continue
-        if hy.tip_offset > far_offset and len(tips) and (
-                np.linalg.norm(tips - skeleton[LIMB_CHAINS[name][-1]], axis=1).min() <= far_offset * h):
-            # a tip near the limb's prediction went to another limb (two feet together offer one tip):
-            # this limb is there too, not at the far tip
-            log.debug("recover_limbs: %s kept (it shares a tip near its prediction)", name)
-            continue
-        if hy.tip_offset > far_offset and _inside_share(v, topology.faces, skeleton, LIMB_CHAINS[name]) >= 0.5:
-            # a limb moved this far must have been lost: its predicted bones are still inside the body
-            log.debug("recover_limbs: %s kept (its bones are inside the body, the tip is %.0f %% away)", name,
-                      100 * hy.tip_offset)
-            continue
         trial = out.copy()
         for j, p in hy.joints.items():
             trial.joints[JOINT_INDEX[j]] = p
-        if explained_distance(sample, trial, cap=0.1 * h) > explained_distance(sample, out, cap=0.1 * h):
+        region = sample[_near_chain(sample, out, LIMB_CHAINS[name], 0.15 * h) | _near_chain(sample, trial, LIMB_CHAINS[name], 0.15 * h)]
+        if len(region) and explained_distance(region, trial, cap=0.1 * h) > explained_distance(region, out, cap=0.1 * h):
             # the surface is explained worse with the limb there: the tip was another limb's
             log.debug("recover_limbs: %s kept (its tip would leave the surface less explained)", name)
             continue
@@ -470,10 +455,11 @@ def explained_distance(points, skeleton: Skeleton, *, cap: float) -> float:
     return float(np.minimum(d, cap).mean())
 
 
-def _inside_share(v, faces, skeleton: Skeleton, chain) -> float:
-    """Share of points along a limb's bones (1/4, 1/2, 3/4 of each) inside the closed surface."""
-    from meshlab_filters.model.geometry import winding_number
+def _near_chain(points, skeleton: Skeleton, chain, radius: float) -> np.ndarray:
+    """Points within ``radius`` of the bones of a limb chain."""
+    from meshlab_filters.model.geometry import point_segment_distance
 
-    pts = np.array([skeleton[a] + t * (skeleton[b] - skeleton[a]) for a, b in zip(chain[:-1], chain[1:])
-                    for t in (0.25, 0.5, 0.75)])
-    return float((winding_number(pts, v, faces) > 0.5).mean())
+    near = np.zeros(len(points), bool)
+    for a, b in zip(chain[:-1], chain[1:]):
+        near |= point_segment_distance(points, skeleton[a], skeleton[b]) <= radius
+    return near

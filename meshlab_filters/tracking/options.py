@@ -89,9 +89,12 @@ class TrackingOptions(Options):
         between frames; no prediction follows that. A limb touching the body has no extremity
         and keeps its prediction.
     reanchor_trunk : bool
-        Before each frame's recursion, move the starting skeleton back onto the body when the
-        surface's centroid is farther than 8 % of the height from where the trunk puts it on frame 1
-        (:func:`~meshlab_filters.tracking.reanchor_trunk.reanchor_trunk`: a wrong frame, a jump).
+        Before each frame's recursion, move the starting skeleton back onto the body when its trunk
+        is out of the surface and the surface's centroid is farther than 8 % of the height from
+        where the trunk puts it on frame 1
+        (:func:`~meshlab_filters.tracking.reanchor_trunk.reanchor_trunk`: a wrong frame, a jump);
+        and on frames with no motion to predict from (frame 2, the frame after a lost one) move the
+        start as the surface's centroid moved.
     correct_sides : bool
         Before each frame's recursion, exchange left and right arms (or legs) that sit on the wrong
         side of the facing direction the feet give
@@ -104,6 +107,11 @@ class TrackingOptions(Options):
         hull a forearm pressed against the chest is swallowed by the hull, so the true bone's tube
         fits worse than a wrong one (CMU wash: 0.8-1.4 radii against 0.4-0.6), see
         docs/benchmarks/real_motion.md.
+    keep_better_start : bool
+        After each frame's recursion (frames after the first), keep its start instead when the
+        recursion's skeleton explains the surface more than 5 % worse (mean distance of the
+        vertices to their nearest bone): wrong labels can drag a well-started limb onto the head
+        or the trunk.
     recover_distance : float
         Fraction of the body height a found limb joint must differ from the prediction by to
         replace it (> 0).
@@ -142,6 +150,7 @@ class TrackingOptions(Options):
     reanchor_trunk: bool = True
     correct_sides: bool = True
     fit_limbs_to_surface: bool = False
+    keep_better_start: bool = True
     recover_distance: float = 0.04
     fused_limb_skeletons: bool = False
     segmentation: SegmentationOptions = field(default_factory=SegmentationOptions)
@@ -151,7 +160,7 @@ class TrackingOptions(Options):
         check_choice(self, "predictor", self.predictor, PREDICTORS)
         for name in ("color", "realign", "hold_second_frame", "follow_fused_extremities", "aim_at_rings",
                      "fused_limb_skeletons", "recover_limbs", "reanchor_trunk", "correct_sides",
-                     "fit_limbs_to_surface"):
+                     "fit_limbs_to_surface", "keep_better_start"):
             object.__setattr__(self, name, check_bool(self, name, getattr(self, name)))
         for name in ("max_iterations", "fused_iterations"):
             object.__setattr__(self, name, check_int(self, name, getattr(self, name), 0))

@@ -27,7 +27,7 @@ from meshlab_filters.model.skeleton import Skeleton
 
 log = logging.getLogger(__name__)
 
-__all__ = ["centroid_offset", "reanchor_trunk", "correct_sides", "ARM_JOINTS", "LEG_JOINTS"]
+__all__ = ["centroid_offset", "trunk_inside_share", "reanchor_trunk", "correct_sides", "ARM_JOINTS", "LEG_JOINTS"]
 
 ARM_JOINTS = ("shoulder", "elbow", "wrist", "hand_tip")
 LEG_JOINTS = ("hip", "knee", "ankle", "toe")
@@ -43,7 +43,16 @@ def centroid_offset(vertices, vertex_areas, skeleton: Skeleton) -> np.ndarray:
     return _centroid(vertices, vertex_areas) - 0.5 * (skeleton["pelvis"] + skeleton["chest"])
 
 
-def reanchor_trunk(vertices, vertex_areas, skeleton: Skeleton, reference_offset, *,
+def trunk_inside_share(vertices, faces, skeleton: Skeleton) -> float:
+    """Share of points along the spine (pelvis, chest, neck and between) inside the closed surface."""
+    from meshlab_filters.model.geometry import winding_number
+
+    a, b, c = skeleton["pelvis"], skeleton["chest"], skeleton["neck"]
+    pts = np.array([a, 0.5 * (a + b), b, 0.5 * (b + c), c])
+    return float((winding_number(pts, np.asarray(vertices, np.float64), faces) > 0.5).mean())
+
+
+def reanchor_trunk(vertices, vertex_areas, skeleton: Skeleton, reference_offset, *, faces=None,
                    max_gap: float = 0.08) -> tuple[Skeleton, float]:
     """Translate ``skeleton`` when its trunk is farther from the surface's centroid than on the reference frame.
 
@@ -56,6 +65,10 @@ def reanchor_trunk(vertices, vertex_areas, skeleton: Skeleton, reference_offset,
     reference_offset : (3,) ndarray
         :func:`centroid_offset` of the reference frame (its pose moves the centroid by a few per cent
         of the height: arms raised, a bend).
+    faces : (m, 3) ndarray of int, optional
+        With the faces, the skeleton is moved only when most of its trunk is outside the surface
+        (:func:`trunk_inside_share`): a pose moves the centroid too (a deep knee bend by 10-15 % of
+        the height), a lost trunk is out of the body.
     max_gap : float
         Fraction of the body height the centroid may be off its reference place before the skeleton
         is moved.
@@ -71,6 +84,9 @@ def reanchor_trunk(vertices, vertex_areas, skeleton: Skeleton, reference_offset,
     gap_vec = centroid_offset(vertices, vertex_areas, skeleton) - np.asarray(reference_offset, np.float64)
     gap = float(np.linalg.norm(gap_vec)) / h
     if gap <= max_gap:
+        return skeleton, gap
+    if faces is not None and trunk_inside_share(vertices, faces, skeleton) >= 0.5:
+        # the trunk is still in the body: the centroid moved with the pose (a deep knee bend, arms up)
         return skeleton, gap
     out = skeleton.copy()
     out.joints = out.joints + gap_vec

@@ -303,6 +303,16 @@ class SequenceTracker:
         self.tube_radii = None
         self.recovery: list[dict] = []
         self._motion_start = 0
+        self._last_centroid = None
+
+    #: A limb found this many body heights from its prediction breaks the motion history: the frames
+    #: before were tracked with a wrong limb, the predictor starts again from this frame (its first
+    #: step then follows the surface's centroid).
+    MOTION_BREAK = 0.15
+
+    #: The recursion's result is dropped for the start when it explains the surface this much worse
+    #: (mean vertex-to-bone distance, relative).
+    KEEP_START_MARGIN = 0.05
 
     #: Frames of area history the confidence compares a part's area ratio with.
     CONFIDENCE_AREA_FRAMES = 10
@@ -346,9 +356,11 @@ class SequenceTracker:
 
         out: dict = {}
         if opts.reanchor_trunk and self.centroid_offset is not None:
-            moved, gap = reanchor_trunk(v, topo.vertex_areas, start, self.centroid_offset)
+            moved, gap = reanchor_trunk(v, topo.vertex_areas, start, self.centroid_offset, faces=topo.faces)
             if moved is not start:
-                start = moved
+                # the trunk was out of the body: the motion that predicted it is not to be trusted either;
+                # start from the last pose, put back onto the surface
+                start, _ = reanchor_trunk(v, topo.vertex_areas, self.history[-1], self.centroid_offset, max_gap=0.0)
                 out["moved"] = round(gap, 4)
         if opts.correct_sides:
             start, swapped = correct_sides(start)
@@ -359,6 +371,9 @@ class SequenceTracker:
                                          band_distances=self.band_distances, min_distance=opts.recover_distance)
             if limbs:
                 out["limbs"] = list(limbs)
+                jump = float(np.linalg.norm(found.joints - start.joints, axis=1).max()) / start.height()
+                if jump > self.MOTION_BREAK:
+                    out["limb_jump"] = round(jump, 4)
                 start = found
         if opts.fit_limbs_to_surface and self.tube_radii is not None:
             from meshlab_filters.tracking.fit_limbs_to_surface import fit_limbs_to_surface
@@ -374,6 +389,7 @@ class SequenceTracker:
     def skip(self, skeleton: Skeleton) -> None:
         """Record a frame tracked elsewhere (resume) or a failed frame's prediction."""
         self.history.append(skeleton)
+        self._last_centroid = None
 
     def track(self, vertices, faces, *, initial_skeleton: Skeleton | None = None, vertex_colors=None) -> FrameTrackingResult:
         """Track the next frame; ``initial_skeleton`` is required (and only used) for the first frame."""
@@ -386,6 +402,14 @@ class SequenceTracker:
             start = initial_skeleton
         else:
             start = self.predict()
+        centroid = (v * topo.vertex_areas[:, None]).sum(0) / topo.vertex_areas.sum()
+        if (self.options.reanchor_trunk and self.history and self._last_centroid is not None
+                and len(self.history) - self._motion_start < 2):
+            # no motion to predict from yet (frame 2, or the frame after a lost one): the body moved as
+            # its surface's centroid did (a walk moves 7 % of the height per frame at 10 fps)
+            start = start.copy()
+            start.joints = start.joints + (centroid - self._last_centroid)
+        self._last_centroid = centroid
         opts = self.options
         if self.reference is None:
             self.set_reference(v, f, start, topology=topo)
@@ -397,11 +421,25 @@ class SequenceTracker:
                              or opts.fit_limbs_to_surface):
             start, recovery = self._recover(v, start, topo, opts)
         self.recovery.append(recovery)
-        if "swapped" in recovery:
+        if {"moved", "swapped", "limb_jump"} & set(recovery):
             # the motion before this frame was a wrong skeleton's: predict from here on
             self._motion_start = len(self.history)
         result = track_frame(v, f, start, reference=self.reference, previous=self.history[-1] if self.history else None,
                              topology=topo, vertex_colors=vertex_colors, color_model=self.color_model, options=opts)
+        if self.history and opts.keep_better_start and opts.realign:
+            from meshlab_filters.tracking.find_limbs_from_extremities import explained_distance
+
+            h = start.height()
+            sample = v[np.linspace(0, len(v) - 1, min(len(v), 3000)).astype(np.int64)]
+            before = explained_distance(sample, start, cap=0.1 * h)
+            after = explained_distance(sample, result.skeleton, cap=0.1 * h)
+            if after > before * (1 + self.KEEP_START_MARGIN):
+                # the recursion pulled the skeleton off the surface it started on (a limb dragged onto
+                # the head or the trunk by wrong labels): keep the start, segmented once
+                kept = track_frame(v, f, start, reference=self.reference, topology=topo, vertex_colors=vertex_colors,
+                                   color_model=self.color_model, options=opts.replace(realign=False))
+                recovery["kept_start"] = round(after / before - 1, 4)
+                result = kept
         if not self.history:
             # the reference of the sequence: frame 1's final segmentation and skeleton
             self.set_reference(v, f, result.skeleton, topology=topo)

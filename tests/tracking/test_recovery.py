@@ -1,7 +1,7 @@
 """Tracking that finds lost limbs again: extremities, limb bands, trunk re-anchoring, sides (issue 18).
 
 The sequence is real captured motion (the CMU walk shipped with the package) on the procedural body,
-small (4,000 vertices) so that the whole module runs in well under a minute.
+small (8,000 vertices) so that the whole module runs in well under a minute.
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ N_FRAMES = 9
 def walk():
     from meshlab_filters.synthetic import generate_frame
 
-    return [generate_frame(k, motion="bvh", bvh=WALK, frames=N_FRAMES, vertices=4000) for k in range(1, N_FRAMES + 1)]
+    return [generate_frame(k, motion="bvh", bvh=WALK, frames=N_FRAMES, vertices=8000) for k in range(1, N_FRAMES + 1)]
 
 
 def _worst(skel, truth) -> float:
@@ -38,6 +38,21 @@ def _swap_arms(s):
     for n in ("shoulder", "elbow", "wrist", "hand_tip"):
         a, b = JOINT_INDEX["l_" + n], JOINT_INDEX["r_" + n]
         out.joints[[a, b]] = s.joints[[b, a]]
+    return out
+
+
+def _leg_turned_90(s):
+    from meshlab_filters.model.geometry import _skew
+
+    out = s.copy()
+    up = s["neck"] - s["pelvis"]
+    up /= np.linalg.norm(up)
+    side = s["l_hip"] - s["r_hip"]
+    side -= (side @ up) * up
+    K = _skew(side / np.linalg.norm(side))
+    R = np.eye(3) + K + K @ K                 # 90 degrees about the hip line
+    for j in ("l_knee", "l_ankle", "l_toe"):
+        out.joints[JOINT_INDEX[j]] = s["l_hip"] + R @ (s[j] - s["l_hip"])
     return out
 
 
@@ -61,7 +76,7 @@ def test_extremities_are_the_five_tips(walk):
 
 def test_limbs_found_from_the_previous_pose(walk):
     """From the previous frame's skeleton, the limbs of the next frame are found to within a few % of
-    the height (measured: median 1-2 %, worst ~6 % at 30,000 vertices; this mesh is 7x coarser)."""
+    the height (measured: median 1-2 %, worst ~6 % at 30,000 vertices; this mesh is 4x coarser)."""
     f1 = walk[0]
     t1 = mesh_topology(f1.vertices, f1.faces)
     lengths = f1.skeleton.bone_lengths()
@@ -75,7 +90,7 @@ def test_limbs_found_from_the_previous_pose(walk):
         found += len(hyp)
         for h in hyp.values():
             errors += [np.linalg.norm(p - fr.skeleton[j]) / fr.height for j, p in h.joints.items()]
-    # a hand swinging against the thigh of this coarse hull is no extremity: most limbs, not all, are found
+    # a hand swinging against the thigh is no extremity: most limbs, not all, are found
     assert found >= 0.75 * 4 * (len(walk) - 1), found
     assert np.median(errors) < 0.03 and max(errors) < 0.10, (np.median(errors), max(errors))
 
@@ -110,22 +125,22 @@ def test_recover_limbs_keeps_a_right_start(walk):
     assert limbs == () and same is fr.skeleton
 
 
-def test_tracking_recovers_from_a_shifted_frame(walk):
-    """The issue's recovery test with the whole skeleton of one frame shifted by 20 % of the height:
-    within 3 frames the worst joint is back under 10 %; without the recovery it stays off (checked, so
-    that this test can fail). The other two corruptions of the issue are measured on the 30,000-vertex
-    real-motion sequences by benchmarks/bench_recovery.py (this coarse hull fuses the hands with the
-    thighs, where they are not always recovered)."""
+@pytest.mark.parametrize("corrupt", [_swap_arms, _leg_turned_90, _shifted], ids=["arms_swapped", "leg_90", "shift_20"])
+def test_tracking_recovers_within_three_frames(walk, corrupt):
+    """The issue's recovery test: one frame's skeleton in the tracker's history replaced by a wrong one
+    (arms swapped, a leg turned 90 degrees, the whole skeleton shifted by 20 % of the height); within 3
+    frames the worst joint is back under 10 % of the height. Without the recovery the same corruption
+    stays (checked, so that this test can fail)."""
     def run(**options):
         tr = SequenceTracker(**options)
         for k, fr in enumerate(walk[:4]):
             tr.track(fr.vertices, fr.faces, initial_skeleton=fr.skeleton if k == 0 else None)
-        tr.history[-1] = _shifted(tr.history[-1])
+        tr.history[-1] = corrupt(tr.history[-1])
         return [_worst(tr.track(fr.vertices, fr.faces).skeleton, fr.skeleton) for fr in walk[4:7]], tr
 
     worst, tr = run()
     assert worst[-1] < 0.10, (worst, tr.recovery[-3:])
-    assert "moved" in tr.recovery[-3], tr.recovery
+    assert any(tr.recovery[-3:]), tr.recovery
     off, _ = run(recover_limbs=False, reanchor_trunk=False, correct_sides=False)
     assert max(off) > 0.10, off
 
