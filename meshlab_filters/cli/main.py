@@ -31,6 +31,7 @@ COMMANDS = (
     ("export-bvh", "meshlab_filters.cli.export_bvh", "export the tracked motion as BVH"),
     ("export-mlp", "meshlab_filters.cli.export_mlp", "write MeshLab project files (and previews) for a run"),
     ("export-labelled", "meshlab_filters.cli.export_labelled", "write each input mesh with its part labels, in its own format"),
+    ("transfer", "meshlab_filters.cli.transfer", "replay the tracked motion on a synthetic body: meshes, animation, BVH"),
     ("batch", "meshlab_filters.cli.batch", "track many sequences in parallel (process pool or Dask cluster)"),
     ("meshlab-plugin", "meshlab_filters.cli.meshlab_plugin", "build, install or check the MeshLab bridge plugin"),
 )

@@ -6,7 +6,8 @@
 - :mod:`~.run_frames`: the frame runner (resume, process pool, per-frame failures);
 - :mod:`~.run_preset_on_sequence`: an MLX preset on every frame;
 - :mod:`~.run_batch`: many sequences (process pool or Dask);
-- :mod:`~.demo`: the main job on synthetic data, every stage.
+- :mod:`~.demo`: the main job on synthetic data, every stage;
+- :mod:`~.transfer_motion`: the tracked motion replayed on a synthetic body (thesis 5.3).
 
 May touch every folder but :mod:`meshlab_filters.cli` (the library never calls
 the command line); meshes are read and written through
@@ -24,4 +25,5 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     "run_batch": "run_batch",
     **dict.fromkeys(["find_sequences", "process_sequence", "BatchSummary", "BatchError"], "run_batch"),
     **dict.fromkeys(["run_demo", "DemoError"], "demo"),
+    **dict.fromkeys(["transfer_motion", "TransferError", "TransferSummary"], "transfer_motion"),
 })
