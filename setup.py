@@ -34,11 +34,14 @@ setup(
         "tqdm>=4.60",
         "scikit-image>=0.21",
         "matplotlib>=3.7",
+        "pillow>=9",            # the transfer's animation (GIF); matplotlib needs it anyway
     ],
     extras_require={
         "test": ["pytest>=7", "hypothesis>=6", "bvh>=0.3", "playwright>=1.40", "dask[distributed]>=2024.1"],
         "makehuman": ["anny"],
         "dask": ["dask[distributed]>=2024.1"],
+        # MP4 animations of 'transfer' (imageio-ffmpeg brings its own ffmpeg, about 165 MB installed)
+        "video": ["imageio>=2.9", "imageio-ffmpeg>=0.4"],
     },
     entry_points={"console_scripts": ["meshlab-filters=meshlab_filters.cli:main"]},
 )

@@ -10,7 +10,7 @@ and writes into the new folder ``DIR``:
   quality = part id), in the run's own unit and frame, where the input was;
 - ``skeletons/<stem>.json``: its skeleton (contract format), with the part
   rotations the body was posed with and, per part, where each came from
-  (``rotation_source``: ``"run"`` or ``"chain"``);
+  (``rotation_source``: ``"run"``, ``"chain"`` or, for the torso, ``"joints"``);
 - ``animation/<stem>.png`` and ``animation.gif`` (or ``.mp4``): the input frame
   (the run's segmented mesh) and the replayed body side by side, same camera;
 - ``motion.bvh``: the replayed motion (:mod:`meshlab_filters.io.export_bvh`);
@@ -27,14 +27,19 @@ How the body follows the run
    (:func:`~meshlab_filters.registration.kinematic_rotations.kinematic_rotations`
    of the two skeletons): torso frames from the joint triads, every other
    bone swung onto its direction, twist inherited down the chain.
-3. **Every frame.** Part ``p``'s rotation ``R[k, p]`` (frame 1 -> frame ``k``)
-   is the run's where the skeleton JSON has it (not NaN, a rotation, not
-   listed in ``unmeasured_rotations``), corrected by the smallest rotation that
-   puts the part's bone exactly on its tracked direction (as the BVH export
-   does); where it is absent, it is the chain's value: for ``body``/``chest``
-   their triad frames, for the others the parent's (filled) rotation followed
-   by the smallest rotation carrying the bone, so the motion has no gaps.
-   (With no rotation at all this is exactly the kinematic chain.)
+3. **Every frame.** Part ``p``'s rotation ``R[k, p]`` (frame 1 -> frame ``k``),
+   consistent with the run's joints (:func:`fill_rotations`): the torso
+   (``body``, ``chest``), whose whole rotation its joints see, gets the
+   kinematic chain's joint-triad frames. Every other part gets the run's
+   rotation where the skeleton JSON has it (not NaN, a rotation, not listed in
+   ``unmeasured_rotations``), corrected by the smallest rotation that puts its
+   bone exactly on its tracked direction (as the BVH export does), so the
+   run's twist about the bone is kept; where it is absent, the kinematic
+   chain's value: the parent's rotation followed by the smallest rotation
+   carrying the bone (twist inherited down the chain), so the motion has no
+   gaps. (With no rotation at all this is exactly
+   :func:`~meshlab_filters.registration.kinematic_rotations.kinematic_rotations`.)
+   How far the run's own rotations were from these is logged and recorded.
 4. **Placement.** Part ``p`` moves rigidly by ``x -> G x + t`` with
    ``G = R[k, p] @ G1[p]`` and ``t`` chosen so that the part's pivot joint (the
    start of its main bone) lands on the run's joint. Every joint with a child
@@ -93,6 +98,9 @@ STAGE = "transfer"
 MESHES, SKELETONS, FRAMES_PNG = "meshes", "skeletons", "animation"
 #: Camera: degrees about the body's up axis from straight in front (a little from the side shows depth).
 VIEW_AZIMUTH = 25.0
+#: Random samples per face of the renderer (besides its centre and corners): faces of a body of a few
+#: ten thousand vertices cover a pixel or two at animation sizes, so few are needed (the previews use 6).
+RENDER_SAMPLES = 2
 
 _PIVOT = {"body": "pelvis", "chest": "chest", "head": "neck",
           "l_upper_arm": "l_shoulder", "l_lower_arm": "l_elbow", "l_hand": "l_wrist",
@@ -138,7 +146,11 @@ def run_rotations(skeletons) -> np.ndarray:
     return out
 
 
-def fill_rotations(joints, rotations) -> tuple[np.ndarray, np.ndarray]:
+#: The parts whose whole rotation the joints see (their joint triads: ``kinematic_rotations.TORSO_TRIADS``).
+TORSO = ("body", "chest")
+
+
+def fill_rotations(joints, rotations) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Part rotations with no gaps: the run's where present, the kinematic chain's elsewhere.
 
     Parameters
@@ -151,16 +163,27 @@ def fill_rotations(joints, rotations) -> tuple[np.ndarray, np.ndarray]:
     Returns
     -------
     filled : (n_frames, 15, 3, 3) ndarray of float64
-        Every part in every frame. A part with a rotation ``R`` from the run gets
-        ``rotation_between(R @ d_1, d_k) @ R`` (``d`` its main bone, so the bone
-        lies exactly on its tracked direction); ``body`` and ``chest`` without
-        one get their joint-triad frame ``F_k @ F_1.T``; any other part without
-        one gets ``rotation_between(P @ d_1, d_k) @ P`` with ``P`` its parent's
-        filled rotation (twist inherited down the chain). With no rotation at
-        all this equals
+        Every part in every frame, consistent with the joints:
+
+        - ``body`` and ``chest`` (whose whole rotation the joints see): the
+          kinematic chain's joint-triad frames ``F_k @ F_1.T`` (main bone exact,
+          roll from the hips or shoulders). A run's own torso rotation is not
+          used: it can only disagree with its joints (the disagreement is
+          returned);
+        - any other part with a rotation ``R`` from the run:
+          ``rotation_between(R @ d_1, d_k) @ R`` (``d`` its main bone), so the
+          bone lies exactly on its tracked direction and the run's twist is kept;
+        - any other part without one: ``rotation_between(P @ d_1, d_k) @ P`` with
+          ``P`` its parent's filled rotation (the kinematic chain: twist
+          inherited down the chain).
+
+        With no rotation at all this equals
         :func:`~meshlab_filters.registration.kinematic_rotations.kinematic_rotations`.
     from_run : (n_frames, 15) ndarray of bool
-        Where the value is the run's.
+        Where a part's twist is the run's (False for the torso, and where the chain filled in).
+    disagreement : (n_frames, 15) ndarray of float64
+        Degrees between the run's rotation and the filled one (NaN where the run had none): the
+        correction onto the tracked bones (for the torso, all of the run's error).
 
     Raises
     ------
@@ -173,32 +196,35 @@ def fill_rotations(joints, rotations) -> tuple[np.ndarray, np.ndarray]:
     ----------
     .. [1] Issue 17 (the kinematic baseline); Lee 2008, section 3.2.
     """
+    from meshlab_filters.model.geometry import rotation_angle_degrees
     from meshlab_filters.registration.kinematic_rotations import torso_frames
 
     J = np.asarray(joints, np.float64)
-    frames = torso_frames(J)                      # validates the joints
+    frames = torso_frames(J)                      # validates the joints (shape, NaN, bones, triads)
     n = len(J)
     given = np.asarray(rotations, np.float64)
     if given.shape != (n, N_PARTS, 3, 3):
         raise InvalidParameterError(f"expected rotations of shape ({n}, 15, 3, 3) for {n} frames of joints, "
                                     f"got {given.shape}")
-    from_run = np.isfinite(given).all(axis=(2, 3))
+    present = np.isfinite(given).all(axis=(2, 3))
     R = np.zeros((n, N_PARTS, 3, 3))
     for part in PART_ORDER:
         i = PART_IDS[part] - 1
+        if part in TORSO:
+            R[:, i] = frames[part] @ frames[part][0].T
+            continue
         a, b = JOINT_INDEX[MAIN_BONE[part][0]], JOINT_INDEX[MAIN_BONE[part][1]]
         bone = J[:, b] - J[:, a]
-        parent = PART_PARENT[part]
+        q = PART_IDS[PART_PARENT[part]] - 1
         for k in range(n):
-            if from_run[k, i]:
-                base = given[k, i]
-            elif part in frames:
-                R[k, i] = frames[part][k] @ frames[part][0].T
-                continue
-            else:
-                base = R[k, PART_IDS[parent] - 1]
+            base = given[k, i] if present[k, i] else R[k, q]
             R[k, i] = rotation_between(base @ bone[0], bone[k]) @ base
-    return R, from_run
+    disagreement = np.full((n, N_PARTS), np.nan)
+    if present.any():
+        disagreement[present] = rotation_angle_degrees(np.einsum("nab,ncb->nac", given[present], R[present]))
+    from_run = present.copy()
+    from_run[:, [PART_IDS[p] - 1 for p in TORSO]] = False
+    return R, from_run, disagreement
 
 
 def _least_squares_scale(body_joints, run_joints) -> tuple[float, np.ndarray, np.ndarray]:
@@ -300,7 +326,7 @@ def _panel(vertices, faces, labels, view, bounds, size, caption):
         img = np.full((size, width, 3), 255, np.uint8)
     else:
         colors = part_color_table()[np.clip(np.asarray(labels, np.int64), 0, N_PARTS)]
-        img, _ = render_view(vertices, faces, colors, view=view, size=size, bounds=bounds)
+        img, _ = render_view(vertices, faces, colors, view=view, size=size, bounds=bounds, samples=RENDER_SAMPLES)
     pil = Image.fromarray(img)
     ImageDraw.Draw(pil).text((6, 4), caption, fill=(0, 0, 0))
     return pil
@@ -321,7 +347,7 @@ class TransferSummary:
     scale : float
         Factor the body was scaled by.
     from_run : (n_frames, 15) ndarray of bool
-        Where a part's rotation is the run's (else the kinematic chain's).
+        Where a part's twist is the run's (else the kinematic chain's; the torso's always its joints').
     rotations : (n_frames, 15, 3, 3) ndarray of float64
         The rotations the body was posed with (relative to frame 1).
     joints : (n_frames, 20, 3) ndarray of float64
@@ -329,6 +355,10 @@ class TransferSummary:
     written, skipped : int
         Frames written now, and frames found done by an earlier transfer.
     bvh, animation : Path
+    bone_mismatch : float
+        Largest relative difference between a (scaled) body bone and the run's frame-1 bone.
+    run_disagreement : dict
+        part -> largest angle (degrees) between the run's rotation and the one the body was posed with.
     seconds : float
     frame_seconds : dict
         stem -> seconds for the frames written now.
@@ -346,6 +376,7 @@ class TransferSummary:
     bvh: Path
     animation: Path
     bone_mismatch: float = 0.0
+    run_disagreement: dict = field(default_factory=dict)
     seconds: float = 0.0
     frame_seconds: dict = field(default_factory=dict)
 
@@ -503,11 +534,18 @@ def transfer_motion(out_dir, dest, *, body: str = "procedural", animation: str =
     skeletons = [run.skeletons[s] for s in stems]
     J = np.stack([sk.joints for sk in skeletons])
     given = run_rotations(skeletons)
-    R, from_run = fill_rotations(J, given)
-    n_chain = int((~from_run).sum())
+    R, from_run, disagreement = fill_rotations(J, given)
+    torso = np.isin(np.arange(N_PARTS), [PART_IDS[p] - 1 for p in TORSO])
+    n_chain = int((~from_run[:, ~torso]).sum())
     if n_chain:
-        log.info("%d of %d part rotations taken from the kinematic chain (absent or unmeasured in the run)",
-                 n_chain, from_run.size)
+        log.info("%d of %d limb and head rotations taken from the kinematic chain (absent or unmeasured in the "
+                 "run); the torso's from its joints", n_chain, from_run[:, ~torso].size)
+    worst = {p: float(np.nanmax(disagreement[:, i])) for i, p in enumerate(PART_NAMES)
+             if np.isfinite(disagreement[:, i]).any()}
+    if worst and max(worst.values()) > 10.0:
+        part = max(worst, key=worst.get)
+        log.warning("the run's %s rotation disagrees with its own joints by up to %.0f degrees: the body follows "
+                    "the joints (the twist about the bone is the run's)", part, worst[part])
 
     from meshlab_filters.synthetic.generate_sequence import get_body
 
@@ -544,7 +582,8 @@ def transfer_motion(out_dir, dest, *, body: str = "procedural", animation: str =
             markers = pose_points(scale * rig.markers, np.arange(N_PARTS), G[k], t[k])
             sk = Skeleton(JR[k], markers={p: markers[i] for i, p in enumerate(PART_NAMES)},
                           rotations={p: R[k, i] for i, p in enumerate(PART_NAMES)},
-                          extra={SOURCE_KEY: {p: ("run" if from_run[k, i] else "chain") for i, p in enumerate(PART_NAMES)},
+                          extra={SOURCE_KEY: {p: ("joints" if torso[i] else "run" if from_run[k, i] else "chain")
+                                             for i, p in enumerate(PART_NAMES)},
                                  "transfer": {"body": body, "scale": scale, "run": str(run.path), "frame": stem}})
             write_skeleton(dest / SKELETONS / f"{stem}.json", sk)
             frame = run[stem]
@@ -565,7 +604,7 @@ def transfer_motion(out_dir, dest, *, body: str = "procedural", animation: str =
             secs = time.perf_counter() - t0
             frame_seconds[stem] = secs
             folder.record(stem, "done", seconds=round(secs, 4),
-                          chain_parts=[p for i, p in enumerate(PART_NAMES) if not from_run[k, i]])
+                          chain_parts=[p for i, p in enumerate(PART_NAMES) if not (from_run[k, i] or torso[i])])
             written += 1
 
         from PIL import Image
@@ -582,6 +621,7 @@ def transfer_motion(out_dir, dest, *, body: str = "procedural", animation: str =
         folder.report["stages"][STAGE]["summary_transfer"] = {
             "frames": len(stems), "body": body, "scale": scale, "fps": fps, "bone_mismatch": round(mismatch, 4),
             "rotations_from_run": int(from_run.sum()), "rotations_from_chain": n_chain,
+            "run_disagreement_deg": {p: round(v, 3) for p, v in worst.items()},
             "animation": anim_path.name, "bvh": bvh_path.name}
         folder.save_report()
     seconds = time.perf_counter() - t_start
@@ -593,4 +633,4 @@ def transfer_motion(out_dir, dest, *, body: str = "procedural", animation: str =
     log.info("transfer: %d frames replayed on the %s body in %s (%d written, %d already done; %.1f s)",
              len(stems), body, dest, written, skipped, seconds)
     return TransferSummary(dest, stems, body, scale, from_run, R, JR, written, skipped, bvh_path, anim_path,
-                           mismatch, seconds, frame_seconds)
+                           mismatch, worst, seconds, frame_seconds)

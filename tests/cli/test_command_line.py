@@ -27,7 +27,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 #: subcommands that write files: each names its destination --out
 WRITING_COMMANDS = ("run-preset", "demo", "synth", "init-skeleton", "track", "report", "export-bvh", "export-mlp",
-                    "batch")
+                    "batch", "transfer")
 
 
 def _subparsers():
