@@ -7,7 +7,8 @@ Usage (from the repository root)::
 
 ``--run`` is a run folder, e.g. the demo's (``meshlab-filters demo --out /tmp/transfer-demo``: 20 frames,
 tracked and registered, the procedural body turning 360°). With ``--real``, a second run is made from a
-real captured clip (the shipped CMU walk, 20 frames at 10 fps, 8000 vertices: ``synth --motion bvh``,
+real captured clip (the shipped CMU walk 07_06 on the MakeHuman body, 20 frames at 10 fps, 30,000
+vertices, in millimetres with +z up, as in docs/benchmarks/real_motion.md: ``synth --motion bvh``,
 ``track`` with the true first skeleton, ``register``), each step skipped when its folder exists.
 
 For every run and body: ``transfer_motion(RUN, WORK/...)`` from scratch; the time per frame (median of
@@ -52,9 +53,10 @@ def _cli(*args):
 def real_run(work: Path) -> Path:
     from meshlab_filters.synthetic.read_bvh import shipped_clip
 
-    d = work / "real_walk"
+    d = work / "real_walk_mh"
     if not (d / "gt" / "skeletons").is_dir():
-        _cli("synth", "--motion", "bvh", "--bvh", shipped_clip("walk"), "--frames", 20, "--vertices", 8000, "--out", d)
+        _cli("synth", "--motion", "bvh", "--bvh", shipped_clip("walk"), "--frames", 20, "--body", "makehuman",
+             "--vertices", 30000, "--scale", 1000, "--up", "z", "--out", d)
     if not (d / "run" / "skeletons").is_dir():
         _cli("track", d / "frames", "--out", d / "run", "--skeleton", d / "gt" / "skeletons" / "frame_0001.json",
              "--workers", 1)
@@ -125,6 +127,22 @@ def faithfulness(run, summary, body) -> dict:
             "bone_mismatch_pct": 100 * summary.bone_mismatch}
 
 
+def strip(summary, path, picks=(0.0, 0.25, 0.5, 0.75)) -> None:
+    """Four frames of the side-by-side animation in a row."""
+    from PIL import Image
+
+    n = len(summary.stems)
+    ims = [Image.open(summary.dest / "animation" / f"{summary.stems[int(round(p * (n - 1)))]}.png") for p in picks]
+    out = Image.new("RGB", (sum(i.width for i in ims) + 8 * (len(ims) - 1), ims[0].height), (255, 255, 255))
+    x = 0
+    for im in ims:
+        out.paste(im, (x, 0))
+        x += im.width + 8
+    path.parent.mkdir(parents=True, exist_ok=True)
+    out.save(path, optimize=True)
+    print(f"   wrote {path}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--run", required=True, type=Path)
@@ -132,6 +150,8 @@ def main(argv=None) -> int:
     ap.add_argument("--bodies", nargs="+", default=["procedural", "makehuman"])
     ap.add_argument("--real", action="store_true")
     ap.add_argument("--mp4", action="store_true", help="also time the MP4 animation (needs imageio-ffmpeg)")
+    ap.add_argument("--pictures", type=Path, help="write a strip of 4 animation frames per run and body here "
+                                                  "(transfer_<run>_<body>.png, as in docs/TRANSFER.md)")
     args = ap.parse_args(argv)
 
     from meshlab_filters.pipeline.transfer_motion import transfer_motion
@@ -152,6 +172,8 @@ def main(argv=None) -> int:
                 n = len(s.stems)
                 print(f"{name} ({n} frames), {body}, {anim}: {per:.3f} s/frame median (wall {wall:.2f} s = "
                       f"{wall / n:.3f} s/frame); baseline load+save {base:.4f} s/frame; ratio {per / base:.1f}x")
+                if anim == "gif" and args.pictures:
+                    strip(s, args.pictures / f"transfer_{name.replace(' ', '_')}_{body}.png")
                 if anim == "gif":
                     f = faithfulness(run, s, body)
                     print("   " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in f.items()))

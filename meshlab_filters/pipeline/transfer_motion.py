@@ -73,9 +73,10 @@ from pathlib import Path
 import numpy as np
 
 from meshlab_filters.errors import InvalidParameterError, MeshlabFiltersError
-from meshlab_filters.model.body_model import (BONES, JOINT_INDEX, JOINT_NAMES, MAIN_BONE, N_PARTS, PART_IDS,
-                                              PART_NAMES, PART_ORDER, PART_PARENT, part_color_table)
+from meshlab_filters.model.body_model import (BONES, JOINT_INDEX, MAIN_BONE, N_PARTS, PART_IDS, PART_NAMES,
+                                              PART_ORDER, PART_PARENT, part_color_table)
 from meshlab_filters.model.geometry import rotation_between
+from meshlab_filters.synthetic.pose_and_skin import PART_PIVOT as _PIVOT
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +89,7 @@ BODIES = ("procedural", "makehuman")
 ANIMATION_FORMATS = ("gif", "mp4")
 #: Skeleton JSON key (run folder format) listing the parts whose rotation was not measured in a frame.
 UNMEASURED_KEY = "unmeasured_rotations"
-#: Skeleton JSON key of a replayed frame: part -> ``"run"`` or ``"chain"``.
+#: Skeleton JSON key of a replayed frame: part -> ``"run"``, ``"chain"`` or (the torso) ``"joints"``.
 SOURCE_KEY = "rotation_source"
 #: A 3x3 matrix is taken as a rotation when ``|R^T R - I|`` and ``|det R - 1|`` are below this.
 ROTATION_TOLERANCE = 1e-4
@@ -98,16 +99,9 @@ STAGE = "transfer"
 MESHES, SKELETONS, FRAMES_PNG = "meshes", "skeletons", "animation"
 #: Camera: degrees about the body's up axis from straight in front (a little from the side shows depth).
 VIEW_AZIMUTH = 25.0
-#: Random samples per face of the renderer (besides its centre and corners): faces of a body of a few
-#: ten thousand vertices cover a pixel or two at animation sizes, so few are needed (the previews use 6).
-RENDER_SAMPLES = 2
-
-_PIVOT = {"body": "pelvis", "chest": "chest", "head": "neck",
-          "l_upper_arm": "l_shoulder", "l_lower_arm": "l_elbow", "l_hand": "l_wrist",
-          "r_upper_arm": "r_shoulder", "r_lower_arm": "r_elbow", "r_hand": "r_wrist",
-          "l_upper_leg": "l_hip", "l_lower_leg": "l_knee", "l_foot": "l_ankle",
-          "r_upper_leg": "r_hip", "r_lower_leg": "r_knee", "r_foot": "r_ankle"}
-
+#: Random samples per face of the renderer (besides its centre and corners), as the previews: fewer
+#: leave pin holes on the MakeHuman body's larger faces for a few per cent less time.
+RENDER_SAMPLES = 6
 
 class TransferError(MeshlabFiltersError, ValueError):
     """A motion transfer was asked for with arguments that do not fit (nothing is written)."""
@@ -422,6 +416,18 @@ def _run_fingerprint(stems, joints, rotations) -> str:
     return h.hexdigest()[:16]
 
 
+def _mp4_writer_module():
+    """``imageio.v2`` with its ffmpeg plugin (imported on first use), or a TransferError saying how to install it."""
+    try:
+        import imageio.v2 as imageio
+        import imageio_ffmpeg
+    except ImportError:
+        raise TransferError("MP4 needs imageio and imageio-ffmpeg (pip install 'meshlab_filters[video]'); "
+                            "or ask for a GIF (--animation gif)") from None
+    del imageio_ffmpeg  # only its ffmpeg binary is needed, found by imageio
+    return imageio
+
+
 def _write_animation(path: Path, images, fps: float, fmt: str) -> None:
     from meshlab_filters.io.atomic import atomic_path
 
@@ -431,12 +437,7 @@ def _write_animation(path: Path, images, fps: float, fmt: str) -> None:
             first.save(tmp, format="GIF", save_all=True, append_images=rest, duration=int(round(1000.0 / fps)),
                        loop=0, optimize=False, disposal=1)
         return
-    try:
-        import imageio.v2 as imageio
-        import imageio_ffmpeg  # noqa: F401  (the ffmpeg binary)
-    except ImportError:
-        raise TransferError("MP4 needs imageio and imageio-ffmpeg (pip install 'meshlab_filters[video]'); "
-                            "or ask for a GIF (--animation gif)") from None
+    imageio = _mp4_writer_module()
     w, h = images[0].size
     W, H = w + (-w) % 16, h + (-h) % 16            # H.264 wants sizes in multiples of 16 (even at least)
     with atomic_path(path) as tmp:
@@ -509,10 +510,16 @@ def transfer_motion(out_dir, dest, *, body: str = "procedural", animation: str =
         raise TransferError(f"expected a body among {', '.join(BODIES)}, got {body!r}")
     if animation not in ANIMATION_FORMATS:
         raise TransferError(f"expected an animation format among {', '.join(ANIMATION_FORMATS)}, got {animation!r}")
+    if animation == "mp4":
+        _mp4_writer_module()
     if fps is not None and (not np.isfinite(fps) or not fps > 0):
         raise TransferError(f"expected a frame rate > 0, got {fps}")
-    if int(size) != size or not 32 <= int(size) <= 4096:
-        raise TransferError(f"expected an animation height in pixels in [32, 4096], got {size}")
+    try:
+        size_ok = int(size) == size and 32 <= int(size) <= 4096
+    except (TypeError, ValueError):
+        size_ok = False
+    if not size_ok:
+        raise TransferError(f"expected an animation height in pixels in [32, 4096], got {size!r}")
     size = int(size)
     run = load_run(out_dir)
     dest = _check_dest(run, Path(dest).absolute())

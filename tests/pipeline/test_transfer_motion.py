@@ -223,6 +223,17 @@ def test_mp4_when_imageio_ffmpeg_is_installed(run, tmp_path):
         reader.close()
 
 
+def test_mp4_without_imageio_ffmpeg_says_how_to_install_it(run, tmp_path, monkeypatch):
+    import sys
+
+    from meshlab_filters.pipeline.transfer_motion import TransferError, transfer_motion
+
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)       # as if not installed
+    with pytest.raises(TransferError, match=r"MP4 needs imageio and imageio-ffmpeg \(pip install 'meshlab_filters\[video\]'\)"):
+        transfer_motion(run, tmp_path / "mp4", animation="mp4", progress=False)
+    assert not (tmp_path / "mp4").exists()
+
+
 def test_resumes_and_skips_finished_frames(run, transferred, tmp_path):
     import shutil
 
@@ -351,6 +362,7 @@ def test_not_a_run_folder(tmp_path):
     (dict(animation="avi"), "expected an animation format among gif, mp4, got 'avi'"),
     (dict(fps=0.0), "expected a frame rate > 0, got 0.0"),
     (dict(size=8), r"expected an animation height in pixels in \[32, 4096\], got 8"),
+    (dict(size="big"), r"expected an animation height in pixels in \[32, 4096\], got 'big'"),
 ])
 def test_bad_options_are_refused_before_writing(run, tmp_path, kwargs, message):
     from meshlab_filters.pipeline.transfer_motion import TransferError, transfer_motion
