@@ -3,7 +3,7 @@
 Usage (from the repository root)::
 
     python benchmarks/bench_transfer.py --run /tmp/transfer-demo/run [--work /tmp/bt] [--bodies procedural makehuman]
-        [--real] [--mp4]
+        [--real] [--mp4] [--repeat 3] [--pictures DIR]
 
 ``--run`` is a run folder, e.g. the demo's (``meshlab-filters demo --out /tmp/transfer-demo``: 20 frames,
 tracked and registered, the procedural body turning 360°). With ``--real``, a second run is made from a
@@ -11,11 +11,11 @@ real captured clip (the shipped CMU walk 07_06 on the MakeHuman body, 20 frames 
 vertices, in millimetres with +z up, as in docs/benchmarks/real_motion.md: ``synth --motion bvh``,
 ``track`` with the true first skeleton, ``register``), each step skipped when its folder exists.
 
-For every run and body: ``transfer_motion(RUN, WORK/...)`` from scratch; the time per frame (median of
-the frames' own times, and the wall time of the whole call / frames, which includes building the body,
-the animation and the BVH), against a baseline measured in the same run: reading and writing each
-run mesh with pymeshlab (``adapter.load_mesh`` + ``adapter.save_mesh``, the floor of any stage that
-writes a mesh per frame). Then the faithfulness, measured on the written files:
+For every run and body: ``transfer_motion(RUN, WORK/...)`` from scratch, ``--repeat`` times (GIF; MP4
+once); the time per frame (median of the frames' own times, and the wall time of the whole call /
+frames, which includes building the body, the animation and the BVH), against a baseline measured
+before each repeat: reading and writing each run mesh with pymeshlab (``adapter.load_mesh`` +
+``adapter.save_mesh``, the floor of any stage that writes a mesh per frame); medians over the repeats. Then the faithfulness, measured on the written files:
 
 - joints: each part's rigid motion fitted (Kabsch) to the replayed mesh's vertices skinned to that part
   alone, applied to the body's rest joints; distance to the run's joints (% of the body height), for the
@@ -150,6 +150,7 @@ def main(argv=None) -> int:
     ap.add_argument("--bodies", nargs="+", default=["procedural", "makehuman"])
     ap.add_argument("--real", action="store_true")
     ap.add_argument("--mp4", action="store_true", help="also time the MP4 animation (needs imageio-ffmpeg)")
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs of each GIF transfer (medians reported)")
     ap.add_argument("--pictures", type=Path, help="write a strip of 4 animation frames per run and body here "
                                                   "(transfer_<run>_<body>.png, as in docs/TRANSFER.md)")
     args = ap.parse_args(argv)
@@ -160,18 +161,23 @@ def main(argv=None) -> int:
     if args.real:
         runs["real walk"] = real_run(args.work)
     for name, run in runs.items():
-        base = baseline_io(run)
         for body in args.bodies:
             for anim in (["gif", "mp4"] if args.mp4 else ["gif"]):
                 dest = args.work / f"{name.replace(' ', '_')}_{body}_{anim}"
-                shutil.rmtree(dest, ignore_errors=True)
-                t0 = time.perf_counter()
-                s = transfer_motion(run, dest, body=body, animation=anim, progress=False)
-                wall = time.perf_counter() - t0
-                per = statistics.median(s.frame_seconds.values())
+                pers, walls, bases = [], [], []
+                for _ in range(args.repeat if anim == "gif" else 1):   # baseline and transfer interleaved
+                    bases.append(baseline_io(run))
+                    shutil.rmtree(dest, ignore_errors=True)
+                    t0 = time.perf_counter()
+                    s = transfer_motion(run, dest, body=body, animation=anim, progress=False)
+                    walls.append(time.perf_counter() - t0)
+                    pers.append(statistics.median(s.frame_seconds.values()))
                 n = len(s.stems)
-                print(f"{name} ({n} frames), {body}, {anim}: {per:.3f} s/frame median (wall {wall:.2f} s = "
-                      f"{wall / n:.3f} s/frame); baseline load+save {base:.4f} s/frame; ratio {per / base:.1f}x")
+                ratios = [p / b for p, b in zip(pers, bases)]
+                per, wall, base, ratio = (statistics.median(x) for x in (pers, walls, bases, ratios))
+                print(f"{name} ({n} frames), {body}, {anim}: {per:.3f} s/frame median (range {min(pers):.3f}-"
+                      f"{max(pers):.3f} over {len(pers)} runs; whole call {wall / n:.3f} s/frame); baseline "
+                      f"load+save {base:.4f} s/frame; ratio {ratio:.1f}x (range {min(ratios):.1f}-{max(ratios):.1f})")
                 if anim == "gif" and args.pictures:
                     strip(s, args.pictures / f"transfer_{name.replace(' ', '_')}_{body}.png")
                 if anim == "gif":
