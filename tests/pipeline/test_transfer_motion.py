@@ -253,6 +253,36 @@ def test_resumes_and_skips_finished_frames(run, transferred, tmp_path):
     assert again.written == N_FRAMES
 
 
+def test_interrupted_transfer_resumes_where_it_stopped(run, transferred, tmp_path, monkeypatch):
+    """Stopped in the middle of frame 3 (its mesh half written): no half file is left, and the next
+    run writes frames 3-4 only, equal to an uninterrupted transfer's."""
+    from meshlab_filters.meshlab import adapter
+    from meshlab_filters.pipeline.transfer_motion import transfer_motion
+
+    real, calls = adapter.save_mesh, []
+
+    def dies_on_the_third(path, data, **kw):
+        calls.append(path)
+        if len(calls) == 3:
+            with open(str(path.parent / f".{path.stem}.x.tmp.ply"), "wb") as fh:   # as atomic_path would leave it
+                fh.write(b"ply\nformat binary_little_endian 1.0\n")
+            raise KeyboardInterrupt
+        return real(path, data, **kw)
+
+    monkeypatch.setattr(adapter, "save_mesh", dies_on_the_third)
+    dest = tmp_path / "stopped"
+    with pytest.raises(KeyboardInterrupt):
+        transfer_motion(run, dest, size=SIZE, progress=False)
+    monkeypatch.setattr(adapter, "save_mesh", real)
+    assert sorted(p.name for p in (dest / "meshes").glob("[!.]*.ply")) == [f"{s}.ply" for s in transferred.stems[:2]]
+    again = transfer_motion(run, dest, size=SIZE, progress=False)
+    assert (again.written, again.skipped) == (2, 2)
+    assert not list(dest.rglob(".*.tmp*"))
+    for s in transferred.stems:
+        assert (dest / "meshes" / f"{s}.ply").read_bytes() == (transferred.dest / "meshes" / f"{s}.ply").read_bytes()
+    assert (dest / "motion.bvh").read_text() == transferred.bvh.read_text()
+
+
 def test_gaps_in_the_runs_rotations_are_filled_from_the_chain(seq, tmp_path):
     """Absent and unmeasured rotations come from the kinematic chain; with none at all it IS the chain."""
     from meshlab_filters.io.run_data import load_run
