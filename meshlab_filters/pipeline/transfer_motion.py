@@ -10,7 +10,7 @@ and writes into the new folder ``DIR``:
   quality = part id), in the run's own unit and frame, where the input was;
 - ``skeletons/<stem>.json``: its skeleton (contract format), with the part
   rotations the body was posed with and, per part, where each came from
-  (``rotation_source``: ``"run"``, ``"chain"`` or, for the torso, ``"joints"``);
+  (``rotation_source``, see :data:`SOURCE_KEY`);
 - ``animation/<stem>.png`` and ``animation.gif`` (or ``.mp4``): the input frame
   (the run's segmented mesh) and the replayed body side by side, same camera;
 - ``motion.bvh``: the replayed motion (:mod:`meshlab_filters.io.export_bvh`);
@@ -89,7 +89,11 @@ BODIES = ("procedural", "makehuman")
 ANIMATION_FORMATS = ("gif", "mp4")
 #: Skeleton JSON key (run folder format) listing the parts whose rotation was not measured in a frame.
 UNMEASURED_KEY = "unmeasured_rotations"
-#: Skeleton JSON key of a replayed frame: part -> ``"run"``, ``"chain"`` or (the torso) ``"joints"``.
+#: Skeleton JSON key (run folder format, issue 17's ``register``) listing the parts whose rotation the
+#: run wrote with the kinematic chain's twist; such a rotation is used, and said so in ``rotation_source``.
+TWIST_FROM_CHAIN_KEY = "twist_from_chain"
+#: Skeleton JSON key of a replayed frame: part -> ``"run"``, ``"run, twist from the chain"`` (the run
+#: said so), ``"chain"`` (filled in here) or, for the torso, ``"joints"``.
 SOURCE_KEY = "rotation_source"
 #: A 3x3 matrix is taken as a rotation when ``|R^T R - I|`` and ``|det R - 1|`` are below this.
 ROTATION_TOLERANCE = 1e-4
@@ -541,6 +545,7 @@ def transfer_motion(out_dir, dest, *, body: str = "procedural", animation: str =
     skeletons = [run.skeletons[s] for s in stems]
     J = np.stack([sk.joints for sk in skeletons])
     given = run_rotations(skeletons)
+    run_chain = [set(sk.extra.get(TWIST_FROM_CHAIN_KEY) or ()) for sk in skeletons]
     R, from_run, disagreement = fill_rotations(J, given)
     torso = np.isin(np.arange(N_PARTS), [PART_IDS[p] - 1 for p in TORSO])
     n_chain = int((~from_run[:, ~torso]).sum())
@@ -589,7 +594,8 @@ def transfer_motion(out_dir, dest, *, body: str = "procedural", animation: str =
             markers = pose_points(scale * rig.markers, np.arange(N_PARTS), G[k], t[k])
             sk = Skeleton(JR[k], markers={p: markers[i] for i, p in enumerate(PART_NAMES)},
                           rotations={p: R[k, i] for i, p in enumerate(PART_NAMES)},
-                          extra={SOURCE_KEY: {p: ("joints" if torso[i] else "run" if from_run[k, i] else "chain")
+                          extra={SOURCE_KEY: {p: ("joints" if torso[i] else "chain" if not from_run[k, i] else
+                                                  "run, twist from the chain" if p in run_chain[k] else "run")
                                              for i, p in enumerate(PART_NAMES)},
                                  "transfer": {"body": body, "scale": scale, "run": str(run.path), "frame": stem}})
             write_skeleton(dest / SKELETONS / f"{stem}.json", sk)

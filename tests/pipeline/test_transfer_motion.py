@@ -299,6 +299,8 @@ def test_gaps_in_the_runs_rotations_are_filled_from_the_chain(seq, tmp_path):
         rot.pop("l_lower_arm")                                        # never measured
         if k == 2:
             sk.pop("rotations")                                       # a frame without any
+        if k == 3:
+            sk["twist_from_chain"] = ["r_hand"]                       # the run says its twist is the chain's
         if k == 1:
             rot["head"] = bogus
             sk["unmeasured_rotations"] = ["head"]                     # said unmeasured: ignored
@@ -332,6 +334,8 @@ def test_gaps_in_the_runs_rotations_are_filled_from_the_chain(seq, tmp_path):
     sk = json.loads((s.dest / "skeletons" / f"{stems[1]}.json").read_text())
     assert sk["rotation_source"]["head"] == "chain" and sk["rotation_source"]["l_upper_arm"] == "run"
     assert sk["rotation_source"]["chest"] == "joints"
+    sk3 = json.loads((s.dest / "skeletons" / f"{stems[3]}.json").read_text())
+    assert sk3["rotation_source"]["r_hand"] == "run, twist from the chain" and s.from_run[3, PART_IDS["r_hand"] - 1]
     # the contradicted torso rotation: the body follows the joints (the truth), the disagreement is reported
     c = PART_IDS["chest"] - 1
     assert precise_rotation_angle_deg(s.rotations[1, c] @ truth[1, c].T) < 1e-6
