@@ -379,10 +379,10 @@ class TransferSummary:
     frame_seconds: dict = field(default_factory=dict)
 
     def __repr__(self) -> str:
-        share = float(self.from_run.mean()) if self.from_run.size else 0.0
+        limbs = np.delete(self.from_run, [PART_IDS[p] - 1 for p in TORSO], axis=1)
         return (f"<TransferSummary {len(self.stems)} frames on the {self.body} body (x{self.scale:.4g}) in {self.dest}: "
-                f"{self.written} written, {self.skipped} already done; {share:.0%} of the part rotations from the run, "
-                f"the rest from the kinematic chain>")
+                f"{self.written} written, {self.skipped} already done; {int(limbs.sum())} of {limbs.size} limb and "
+                "head rotations from the run, the others from the kinematic chain, the torso from its joints>")
 
 
 def _check_dest(run, dest: Path) -> Path:
@@ -413,8 +413,8 @@ def _check_dest(run, dest: Path) -> Path:
     return dest
 
 
-def _run_fingerprint(stems, joints, rotations) -> str:
-    h = hashlib.sha256(json.dumps(list(stems)).encode())
+def _run_fingerprint(stems, joints, rotations, run_chain) -> str:
+    h = hashlib.sha256(json.dumps([list(stems), [sorted(c) for c in run_chain]]).encode())
     h.update(np.ascontiguousarray(joints).tobytes())
     h.update(np.ascontiguousarray(np.nan_to_num(rotations, nan=9.0)).tobytes())
     return h.hexdigest()[:16]
@@ -575,7 +575,7 @@ def transfer_motion(out_dir, dest, *, body: str = "procedural", animation: str =
     view = _camera(skeletons[0])
     bounds = _bounds(view, np.concatenate([J.reshape(-1, 3), JR.reshape(-1, 3)]), float(rig.height * scale))
 
-    parameters = {"run": str(run.path), "run_fingerprint": _run_fingerprint(stems, J, given), "body": body,
+    parameters = {"run": str(run.path), "run_fingerprint": _run_fingerprint(stems, J, given, run_chain), "body": body,
                   "scale": round(scale, 10), "size": size, "view_azimuth": VIEW_AZIMUTH}
     written, skipped, frame_seconds = 0, 0, {}
     colours = np.hstack([part_color_table()[rig.labels] / 255.0, np.ones((len(rig.labels), 1))])
