@@ -478,6 +478,27 @@ def make_figures(run: RunData, gt: dict | None = None, *, report: dict | None = 
                                       "their whole budget with the skeleton still moving (or were cut short because "
                                       "limbs touched): check their pictures and joint error first.", _fig_png(fig))
 
+    if any((frames.get(s) or {}).get("confidence") for s in stems):
+        C = np.array([[((frames.get(s) or {}).get("confidence") or {}).get(p, np.nan) for s in stems] for p in PART_NAMES],
+                     float)
+        fig, ax = plt.subplots(figsize=(10, 4.5))
+        im = ax.imshow(C, aspect="auto", vmin=0.0, vmax=1.0, cmap="RdYlGn", interpolation="nearest")
+        ax.set_yticks(range(len(PART_NAMES)))
+        ax.set_yticklabels(PART_NAMES, fontsize=8)
+        fig.colorbar(im, ax=ax, label="confidence (weakest signal)")
+        rec = [i for i, s in enumerate(stems) if (frames.get(s) or {}).get("recovery")]
+        if rec:
+            ax.plot(rec, np.full(len(rec), -0.9), "v", color="black", ms=4, clip_on=False)
+        _frames_axis(ax, stems)
+        ax.set_title("Tracking confidence per part and frame (no ground truth needed)")
+        figs["tracking_confidence"] = ("tracking", "Tracking confidence per part and frame",
+                                       "Green is trusted, red is not: each cell is the weakest of the part's signals "
+                                       "(bones inside the surface, segment explained by its bone, distance to it, area "
+                                       "against its history, speed, trunk twist). A red column is a frame to look at; "
+                                       "black marks above are frames whose start the tracker corrected from the surface "
+                                       "(limbs found again, trunk moved back, sides exchanged): see the table of frames "
+                                       "where tracking recovered.", _fig_png(fig))
+
     if run.skeletons:
         sk = [run.skeletons.get(s) for s in stems]
         fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), sharex=True)

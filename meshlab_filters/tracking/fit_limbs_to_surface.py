@@ -199,3 +199,4 @@ def fit_limbs_to_surface(vertices, skeleton: Skeleton, radii: TubeRadii, *, tree
     if turned:
         log.debug("fit_limbs_to_surface: turned %s", ", ".join(turned))
     return out, tuple(turned)
+
