@@ -253,8 +253,10 @@ def limb_hypotheses(vertices, skeleton: Skeleton, topology: MeshTopology, *, len
     graph = _edge_graph(v, topology)
     names = list(LIMB_CHAINS)
     roots = [int(np.argmin(np.linalg.norm(v - skeleton[LIMB_CHAINS[n][0]], axis=1))) for n in names]
-    root_d = dijkstra(graph, directed=False, indices=roots)          # (limbs, n)
     chain_len = np.array([sum(_chain_lengths(LIMB_CHAINS[n], L)) for n in names])
+    # only the limbs' reach matters: a tip farther along the surface than the longest limb allows is no one's
+    root_d = dijkstra(graph, directed=False, indices=roots,
+                      limit=(1 + max_cost) * float(chain_len.max()) + path_slack * h)      # (limbs, n)
     g = root_d[:, ext.vertices]
     tips_now = np.array([skeleton[LIMB_CHAINS[n][-1]] for n in names])
     off = np.linalg.norm(v[ext.vertices][None, :, :] - tips_now[:, None, :], axis=2) / h
