@@ -11,6 +11,9 @@
   (torso frames from joint triads, swing from the bones, twist inherited down
   the kinematic chain), the baseline registration is measured against (the
   function is ``kinematic_rotations.kinematic_rotations``);
+- :mod:`~.twist_fusion`: how well a part's features constrain its twist about
+  the bone, and the fusion of pairwise twists with the chain over time (the
+  default method of ``register_parts_over_time``, issue 17);
 - :mod:`~.options`: :class:`TemporalRegistrationOptions` (it holds an
   :class:`ICPCriteria`).
 
@@ -27,7 +30,8 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
                      "apply_transform"], "icp"),
     "register_parts_over_time": "register_parts_over_time",
     **dict.fromkeys(["TemporalRegistration", "temporal_weights"], "register_parts_over_time"),
-    "TemporalRegistrationOptions": "options",
+    **dict.fromkeys(["TemporalRegistrationOptions", "METHODS"], "options"),
+    **dict.fromkeys(["twist_conditioning", "signed_twist_angle", "fuse_twists", "TwistFusion"], "twist_fusion"),
     **dict.fromkeys(["kinematic_rotations", "torso_frames", "frame_from_axes", "TORSO_TRIADS", "TWIST_INHERITED",
                      "twist_inherited"], "kinematic_rotations"),
 })

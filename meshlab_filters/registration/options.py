@@ -13,7 +13,12 @@ from meshlab_filters.model.body_model import PART_NAMES
 from meshlab_filters.options import Options, check_bool, check_choice, check_int, check_names, check_number
 from meshlab_filters.registration.icp import ERRORS, UPDATES, ICPCriteria
 
-__all__ = ["TemporalRegistrationOptions", "LIMB_PARTS"]
+__all__ = ["TemporalRegistrationOptions", "LIMB_PARTS", "METHODS"]
+
+#: ``method`` of :class:`TemporalRegistrationOptions`: ``"chain"`` (the kinematic chain first, ICP for the twist
+#: of each part about its bone and for the head; issue 17) or ``"thesis"`` (every part by the multi-temporal ICP
+#: of thesis 6.3).
+METHODS = ("chain", "thesis")
 
 #: The long limb segments (for ``twist_only_parts="limbs"``).
 LIMB_PARTS = ("l_upper_arm", "l_lower_arm", "r_upper_arm", "r_lower_arm",
@@ -26,11 +31,29 @@ class TemporalRegistrationOptions(Options):
 
     The parts of a tracked sequence are registered over time (thesis 6.1-6.3).
 
+    Two methods. ``"chain"`` (default, issue 17): every part's rotation from the
+    kinematic chain of the tracked joints first (torso frames from the joint
+    triads, each bone's swing, twist inherited down the chain,
+    :mod:`~meshlab_filters.registration.kinematic_rotations`); ICP on the curvature
+    features then measures only what the chain cannot see: the twist of each
+    limb part about its own bone
+    (:func:`~meshlab_filters.registration.icp.register_twist`, from the chain's
+    prediction, every pair of the window), accepted only where the part's
+    features constrain it (``min_twist_conditioning``, ``min_twist_fitness``)
+    and fused with the chain's value over the window
+    (:func:`~meshlab_filters.registration.twist_fusion.fuse_twists`), and the
+    head's full rotation (the thesis's method on the head alone). A part whose
+    twist cannot be measured keeps the chain's value: no gaps. ``"thesis"``:
+    every part by the multi-temporal ICP of 6.3 (the method until issue 17; its
+    knobs are the fields below, and parts that cannot be measured are left out).
+
     ``record()`` of these options is what a registered folder records (in every
     skeleton JSON and in ``report.json``) and compares on resume.
 
     Parameters
     ----------
+    method : {"chain", "thesis"}
+        See above (:data:`METHODS`).
     window : int
         ``t``, the frames on each side used in eq. 6.4 (``t = 1``: consecutive
         frames only; default 2: the accumulated error over a 40-frame turn
@@ -103,7 +126,40 @@ class TemporalRegistrationOptions(Options):
         the bone swing and position come from the skeleton and the ICP solves
         only for the rotation about the bone of the target frame (one degree
         of freedom). ``"limbs"`` is read as :data:`LIMB_PARTS`. Default: none (every
-        part by the 6-degree-of-freedom ICP, as in the thesis).
+        part by the 6-degree-of-freedom ICP, as in the thesis). ``method="thesis"`` only.
+    min_twist_conditioning : float
+        ``method="chain"``: a pairwise twist is accepted only when the part's
+        features constrain it at least this much
+        (:func:`~meshlab_filters.registration.twist_fusion.twist_conditioning`, in
+        [0, 1]: 0 for a surface of revolution about the bone). Default 0.2.
+    min_twist_fitness : float
+        ``method="chain"``: and only when at least this share of the features
+        lies within 5 % of the bone length (or 1.5 vertex spacings) of the target part after ICP. Default 0.6.
+    twist_prior_degrees : float
+        ``method="chain"``: how far (standard deviation, degrees) the twist may
+        be from the chain's inherited value before measurements are needed to
+        move it; the weight of the chain in the fusion. Default 15.
+    twist_smoothness_degrees : float
+        ``method="chain"``: standard deviation of the twist's change from one
+        frame to the next (degrees), the smoothing over time. Default 5.
+    max_twist_disagreement : float or None
+        ``method="chain"``: degrees (> 0); a pairwise twist farther than this
+        from the fused solution is dropped as an outlier (at most one per frame
+        per round) and the fusion solved again. Default 5.
+    hinge_noise : float or None
+        ``method="chain"``: the elbows and knees are hinges, so when bent the
+        plane of the upper and lower bone shows the twist of the upper arm (leg)
+        from the joints alone; this is the tracked joints' error perpendicular to
+        the lower bone as a share of its length, which sets how much that plane
+        is trusted (``noise / sin(bend)`` radians). Default 0.15 (the tracked
+        straight arms of the synthetic turn show 7-19° of bend); None: no hinge
+        measurements.
+    chain_only_parts : tuple of str
+        ``method="chain"``: parts whose twist is always the chain's (no ICP).
+        Default the feet: their tracked bone (ankle to toe) is off by about 5°
+        of swing, and a twist measured about that wrong axis made the feet
+        worse than the chain on every benchmark sequence, synthetic and real
+        (``docs/benchmarks/kinematic_rotations.md``).
 
     Examples
     --------
@@ -112,6 +168,7 @@ class TemporalRegistrationOptions(Options):
 coarse_relative_error_change=None))
     """
 
+    method: str = field(default="chain", metadata={"choices": METHODS})
     window: int = 2
     feature_percentile: float = 20.0
     parts: tuple | None = None
@@ -126,6 +183,13 @@ coarse_relative_error_change=None))
     refinement_iterations: int = 1
     refinement_percentile: float = 50.0
     twist_only_parts: tuple = ()
+    min_twist_conditioning: float = 0.25
+    min_twist_fitness: float = 0.6
+    twist_prior_degrees: float = 15.0
+    twist_smoothness_degrees: float = 5.0
+    max_twist_disagreement: float | None = 5.0
+    hinge_noise: float | None = 0.15
+    chain_only_parts: tuple = ("l_foot", "r_foot")
 
     @classmethod
     def from_keywords(cls, options=None, /, **overrides):
@@ -138,6 +202,7 @@ coarse_relative_error_change=None))
 
     def __post_init__(self):
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 - frozen dataclass
+        check_choice(self, "method", self.method, METHODS)
         set_("window", check_int(self, "window", self.window, 1))
         for name in ("feature_percentile", "refinement_percentile"):
             set_(name, check_number(self, name, getattr(self, name), 0.0, 100.0, include_low=False))
@@ -156,3 +221,12 @@ coarse_relative_error_change=None))
         twist = LIMB_PARTS if isinstance(self.twist_only_parts, str) and self.twist_only_parts == "limbs" \
             else self.twist_only_parts
         set_("twist_only_parts", check_names(self, "twist_only_parts", twist, PART_NAMES))
+        for name in ("min_twist_conditioning", "min_twist_fitness"):
+            set_(name, check_number(self, name, getattr(self, name), 0.0, 1.0))
+        for name in ("twist_prior_degrees", "twist_smoothness_degrees"):
+            set_(name, check_number(self, name, getattr(self, name), 0.0, include_low=False))
+        set_("chain_only_parts", check_names(self, "chain_only_parts", self.chain_only_parts, PART_NAMES))
+        set_("hinge_noise", check_number(self, "hinge_noise", self.hinge_noise, 0.0, include_low=False,
+                                         allow_none=True))
+        set_("max_twist_disagreement", check_number(self, "max_twist_disagreement", self.max_twist_disagreement, 0.0,
+                                                    include_low=False, allow_none=True))

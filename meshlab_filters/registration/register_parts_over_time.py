@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from meshlab_filters.model.body_model import MAIN_BONE, PART_IDS, PART_NAMES
+from meshlab_filters.model.body_model import JOINT_INDEX, MAIN_BONE, PART_IDS, PART_NAMES, PART_ORDER, PART_PARENT
 from meshlab_filters.registration.curvature_features import (compute_vertex_normals, matched_feature_thresholds, smooth_vertex_normals,
                                  surface_curvature_feature)
 from meshlab_filters.errors import InvalidParameterError, InvalidMeshError, InvalidSkeletonError
@@ -51,12 +51,15 @@ from meshlab_filters.model.geometry import best_rigid_transform, rotation_angle_
 from meshlab_filters.registration.icp import register_icp, register_twist
 from meshlab_filters.model.skeleton import Skeleton
 from meshlab_filters.model.validation import validate_per_vertex, validate_vertices
+from meshlab_filters.registration.kinematic_rotations import TORSO_TRIADS, kinematic_rotations
 from meshlab_filters.registration.options import LIMB_PARTS, TemporalRegistrationOptions  # noqa: F401 - LIMB_PARTS re-exported
+from meshlab_filters.registration.twist_fusion import fuse_twists, signed_twist_angle, twist_conditioning
 
 log = logging.getLogger(__name__)
 
 __all__ = ["TemporalRegistrationOptions", "temporal_weights", "TemporalRegistration", "register_parts_over_time",
-           "default_virtual_marker", "REGISTRATION_KEY", "UNMEASURED_KEY"]
+           "default_virtual_marker", "REGISTRATION_KEY", "UNMEASURED_KEY", "TWIST_FROM_CHAIN_KEY",
+           "ROTATION_CONFIDENCE_KEY", "UNCERTAIN_BELOW"]
 
 #: Key of the skeleton JSON where the parameters of the registration are recorded.
 REGISTRATION_KEY = "registration"
@@ -70,6 +73,29 @@ PARENT_PART = {"head": "chest", "chest": "body", "body": None,
                "r_upper_arm": "chest", "r_lower_arm": "r_upper_arm", "r_hand": "r_lower_arm",
                "l_upper_leg": "body", "l_lower_leg": "l_upper_leg", "l_foot": "l_lower_leg",
                "r_upper_leg": "body", "r_lower_leg": "r_upper_leg", "r_foot": "r_lower_leg"}
+#: Key of the skeleton JSON listing the parts whose twist about the bone is the kinematic chain's (method "chain").
+TWIST_FROM_CHAIN_KEY = "twist_from_chain"
+#: Key of the skeleton JSON with each part's rotation confidence in [0, 1] (method "chain"; the contract's
+#: ``confidence`` key is the tracker's and stays as it is).
+ROTATION_CONFIDENCE_KEY = "rotation_confidence"
+#: A part whose rotation confidence is below this is *uncertain* in that frame (flagged in the outputs).
+UNCERTAIN_BELOW = 0.5
+#: Share of the confidence a limb part loses when its twist is entirely the chain's (its swing is still exact).
+CHAIN_TWIST_DISCOUNT = 0.3
+#: Features within this share of the bone length of the target part count towards a twist's fitness.
+TWIST_FIT_DISTANCE = 0.05
+#: ... or within this many vertex spacings of the target part (short bones: hands, feet).
+TWIST_FIT_SPACINGS = 1.5
+#: A hinge joint's parent part -> its child bone's far joint: the elbow and the knee bend about an axis fixed in
+#: the upper arm (upper leg), so the plane of (upper bone, lower bone) shows the upper part's twist when bent.
+#: Only the elbows: the knees are hinges too, but their tracked ankles are off sideways (legs segmented
+#: together) and the knee plane made the legs' twist worse than the chain's on every benchmark sequence
+#: (docs/benchmarks/kinematic_rotations.md).
+HINGE_CHILD = {"l_upper_arm": "l_wrist", "r_upper_arm": "r_wrist"}
+#: Hinge measurements need the joint bent by at least this much (degrees) in both frames.
+MIN_HINGE_BEND = 25.0
+#: Smallest standard error (degrees) given to one pairwise twist (the ICP's own estimate is optimistic).
+MIN_TWIST_SIGMA = 1.5
 #: Rounds of outlier-link rejection after eq. 6.4 is first solved.
 MAX_REJECTION_ROUNDS = 10
 #: A start other than the parent's step replaces it only when its eq. 6.3 disparity is this much lower.
@@ -139,9 +165,28 @@ class TemporalRegistration:
         is missing or too small in that frame, or no chain of accepted
         registrations connects the frame to frame 1). They have no entry in
         ``markers`` or ``rotations`` for that frame: nothing is reported as
-        if it were a measurement.
+        if it were a measurement (``method="thesis"``; with ``"chain"`` every
+        part gets a rotation and this stays empty, see ``twist_from_chain``).
     options : TemporalRegistrationOptions or None
         The options the registration ran with.
+    method : str
+        ``"chain"`` or ``"thesis"`` (:data:`~meshlab_filters.registration.options.METHODS`).
+    twist_from_chain : list of set of str
+        ``method="chain"``: per frame, the parts whose twist about their bone
+        (for the head: whose rotation) is the kinematic chain's, not measured by
+        ICP in that frame (no accepted twist link touches it, or the part is not
+        registered by ICP at all). Their rotation is written all the same.
+    confidence : list of dict of str to float
+        ``method="chain"``: per frame, ``part -> [0, 1]``, how much the rotation
+        is to be trusted: the tracker's confidence of the part (the skeleton's
+        ``confidence``, 1 when absent) times 1 for the torso (the joint triads
+        see its whole rotation) and, for every other part, ``1 - CHAIN_TWIST_DISCOUNT
+        * (1 - c)`` with ``c`` the share of its twist that was measured
+        (:class:`~meshlab_filters.registration.twist_fusion.TwistFusion`;
+        head: 1 where the ICP measured it, else 0).
+    twist_conditioning : dict of (str, int, int) to float
+        ``method="chain"``: :func:`~meshlab_filters.registration.twist_fusion.twist_conditioning`
+        of every pairwise twist registration ``(part, n, m)``.
     """
 
     markers: list
@@ -152,6 +197,16 @@ class TemporalRegistration:
     rejected_links: list = field(default_factory=list)
     unmeasured: list = field(default_factory=list)
     options: TemporalRegistrationOptions | None = None
+    method: str = "thesis"
+    twist_from_chain: list = field(default_factory=list)
+    confidence: list = field(default_factory=list)
+    twist_conditioning: dict = field(default_factory=dict)
+
+    def uncertain(self, frame: int, threshold: float = None) -> list[str]:
+        """Parts whose rotation confidence in ``frame`` is below ``threshold`` (default :data:`UNCERTAIN_BELOW`)."""
+        th = UNCERTAIN_BELOW if threshold is None else threshold
+        conf = self.confidence[frame] if frame < len(self.confidence) else {}
+        return [p for p in PART_NAMES if p in conf and conf[p] < th]
 
     @property
     def n_frames(self) -> int:
@@ -172,7 +227,9 @@ class TemporalRegistration:
         return (f"<TemporalRegistration {self.n_frames} frames, {len(self.parts)} parts, window t={self.window}, "
                 f"features {self.feature_percentile:g}%, {len(res)} registrations ({conv} converged, "
                 f"{it:.1f} iterations on average, {len(self.rejected_links)} rejected, "
-                f"{sum(len(u) for u in self.unmeasured)} part-frames unmeasured)>")
+                f"{sum(len(u) for u in self.unmeasured)} part-frames unmeasured"
+                + (f", twist from the chain in {sum(len(u) for u in self.twist_from_chain)} part-frames"
+                   if self.method == "chain" else "") + ")>")
 
 
 def _predicted_transform(bone_n, bone_m, rotation_guess) -> np.ndarray:
@@ -325,59 +382,11 @@ def _part_order(parts) -> list:
     return sorted(parts, key=lambda q: (depth(q), PART_NAMES.index(q)))
 
 
-def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None, feature_masks=None,
-                             options: TemporalRegistrationOptions | None = None, progress: bool | None = False,
-                             **overrides) -> TemporalRegistration:
-    """Register every part of every frame to the same part in frames ``n±1 ... n±t``.
-
-    Parameters
-    ----------
-    vertices : sequence of (n_f, 3) array_like of float
-        Vertices of each frame (any unit; each frame in the frame of its skeleton).
-    normals : sequence of (n_f, 3) array_like of float or None
-        Vertex normals of each frame; ``None`` computes them from ``faces``.
-    labels : sequence of (n_f,) array_like of int
-        Part id per vertex (1..15, 0 = unassigned, ignored).
-    skeletons : sequence of Skeleton
-        The tracked skeleton of each frame; frame 1's ``markers`` (if any) fix
-        the virtual markers, otherwise :func:`default_virtual_marker`.
-    faces : sequence of (m_f, 3) array_like of int, optional
-        Needed to compute the curvature features (eq. 6.1) unless
-        ``feature_percentile == 100`` or ``feature_masks`` is given, and for
-        ``objective_normal_smoothing > 0`` and ``refinement_percentile < 100``
-        (without faces, set them to 0 and 100, or ``refinement_iterations=0``).
-    feature_masks : sequence of (n_f,) array_like of bool, optional
-        Use these source vertices instead of the curvature features (e.g. a
-        random selection, for comparison).
-    options : TemporalRegistrationOptions, optional
-        Every knob of the registration (default: ``TemporalRegistrationOptions()``).
-    progress : bool or None
-        Show progress (:func:`meshlab_filters.progress.progress_bar`) over the
-        frames while the normals and the features are computed, then over the
-        registered pairs. Default ``False``; ``None`` = a bar on a terminal,
-        log lines otherwise.
-    **overrides
-        Fields of :class:`TemporalRegistrationOptions` (or, by name, of its
-        ``criteria``) replacing those of ``options``, for convenience:
-        ``register_parts_over_time(V, None, L, S, faces=F, window=1)``
-        (:meth:`~meshlab_filters.options.Options.from_keywords`; an unknown name is
-        a TypeError; ``percentile`` is read as ``feature_percentile``, deprecated).
-
-    Returns
-    -------
-    TemporalRegistration
-
-    References
-    ----------
-    .. [1] N. S. Lee, 2008, thesis section 6.3, eq. 6.4.
-    """
-    opts = TemporalRegistrationOptions.from_keywords(options, **overrides)
-    t, p, criteria = opts.window, opts.feature_percentile, opts.criteria
-    error, update, normal_scale = opts.error, opts.update, opts.normal_scale
+def _prepare(vertices, normals, labels, skeletons, faces, feature_masks, opts, progress):
+    """Validated arrays of every frame: vertices, ICP normals, labels, feature and refinement masks, parts."""
+    p = opts.feature_percentile
     normal_smoothing, objective_normal_smoothing = opts.normal_smoothing, opts.objective_normal_smoothing
     refinement_iterations, rp = opts.refinement_iterations, opts.refinement_percentile
-    max_link_disagreement, keep_skeleton_joints = opts.max_link_disagreement, opts.keep_skeleton_joints
-    twist_parts = set(opts.twist_only_parts)
     n_frames = len(skeletons)
     if n_frames < 1:
         raise InvalidMeshError("expected at least one frame, got none")
@@ -433,16 +442,27 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
         parts = [q for q in PART_NAMES if PART_IDS[q] in present]
     else:
         parts = list(opts.parts)
-    weights = {abs(k): w for k, w in temporal_weights(t).items()}
+    return V, N, L, F, FR, parts
 
+
+def _register_parts_icp(V, N, L, F, FR, skeletons, opts, parts, pairs, parent_rotations=None):
+    """The multi-temporal ICP of thesis 6.3 on ``parts``: markers, rotations, pair results, rejected links, unmeasured.
+
+    ``parent_rotations`` (per frame, part -> rotation relative to frame 1), when given, are the parents'
+    rotations the first ICP start of a part is taken from (default: those measured here).
+    """
+    t, criteria = opts.window, opts.criteria
+    error, update, normal_scale = opts.error, opts.update, opts.normal_scale
+    refinement_iterations = opts.refinement_iterations
+    max_link_disagreement, keep_skeleton_joints = opts.max_link_disagreement, opts.keep_skeleton_joints
+    twist_parts = set(opts.twist_only_parts)
+    n_frames = len(skeletons)
+    weights = {abs(k): w for k, w in temporal_weights(t).items()}
     markers = [dict() for _ in range(n_frames)]
     rotations = [dict() for _ in range(n_frames)]
     pair_results: dict = {}
     rejected: list = []
     unmeasured = [set() for _ in range(n_frames)]
-    t0 = time.perf_counter()
-    pairs = progress_bar(total=len(parts) * sum(max(0, n_frames - k) for k in range(1, t + 1)), desc="register",
-                         unit="pair", enabled=progress)
     for part in _part_order(parts):
         pid = PART_IDS[part]
         ja, jb = MAIN_BONE[part]
@@ -453,7 +473,7 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
         fine = idx if FR is None else [i[FR[f][i]] if len(i[FR[f][i]]) >= len(s) else i
                                        for f, (i, s) in enumerate(zip(idx, src))]
         parent = PARENT_PART.get(part)
-        parent_R = rotations if parent in parts else None
+        parent_R = parent_rotations if parent_rotations is not None else (rotations if parent in parts else None)
         links: dict = {}
 
         def icp(n, m, init):
@@ -562,7 +582,288 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
             rotations[f][part] = best_rigid_transform(first, M[f])[0]
         if any(part in u for u in unmeasured):
             log.info("%s: rotation not measured in %d of %d frames", part, sum(part in u for u in unmeasured), n_frames)
+    return markers, rotations, pair_results, rejected, unmeasured
+
+
+def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None, feature_masks=None,
+                             options: TemporalRegistrationOptions | None = None, progress: bool | None = False,
+                             **overrides) -> TemporalRegistration:
+    """Register every part of every frame to the same part in frames ``n±1 ... n±t``.
+
+    Parameters
+    ----------
+    vertices : sequence of (n_f, 3) array_like of float
+        Vertices of each frame (any unit; each frame in the frame of its skeleton).
+    normals : sequence of (n_f, 3) array_like of float or None
+        Vertex normals of each frame; ``None`` computes them from ``faces``.
+    labels : sequence of (n_f,) array_like of int
+        Part id per vertex (1..15, 0 = unassigned, ignored).
+    skeletons : sequence of Skeleton
+        The tracked skeleton of each frame; frame 1's ``markers`` (if any) fix
+        the virtual markers, otherwise :func:`default_virtual_marker`.
+    faces : sequence of (m_f, 3) array_like of int, optional
+        Needed to compute the curvature features (eq. 6.1) unless
+        ``feature_percentile == 100`` or ``feature_masks`` is given, and for
+        ``objective_normal_smoothing > 0`` and ``refinement_percentile < 100``
+        (without faces, set them to 0 and 100, or ``refinement_iterations=0``).
+    feature_masks : sequence of (n_f,) array_like of bool, optional
+        Use these source vertices instead of the curvature features (e.g. a
+        random selection, for comparison).
+    options : TemporalRegistrationOptions, optional
+        Every knob of the registration (default: ``TemporalRegistrationOptions()``).
+    progress : bool or None
+        Show progress (:func:`meshlab_filters.progress.progress_bar`) over the
+        frames while the normals and the features are computed, then over the
+        registered pairs. Default ``False``; ``None`` = a bar on a terminal,
+        log lines otherwise.
+    **overrides
+        Fields of :class:`TemporalRegistrationOptions` (or, by name, of its
+        ``criteria``) replacing those of ``options``, for convenience:
+        ``register_parts_over_time(V, None, L, S, faces=F, window=1)``
+        (:meth:`~meshlab_filters.options.Options.from_keywords`; an unknown name is
+        a TypeError; ``percentile`` is read as ``feature_percentile``, deprecated).
+
+    Returns
+    -------
+    TemporalRegistration
+
+    References
+    ----------
+    .. [1] N. S. Lee, 2008, thesis section 6.3, eq. 6.4.
+    """
+    opts = TemporalRegistrationOptions.from_keywords(options, **overrides)
+    V, N, L, F, FR, parts = _prepare(vertices, normals, labels, skeletons, faces, feature_masks, opts, progress)
+    n_frames, t, p = len(skeletons), opts.window, opts.feature_percentile
+    t0 = time.perf_counter()
+    if opts.method == "thesis":
+        pairs = progress_bar(total=len(parts) * sum(max(0, n_frames - k) for k in range(1, t + 1)), desc="register",
+                             unit="pair", enabled=progress)
+        markers, rotations, pair_results, rejected, unmeasured = _register_parts_icp(V, N, L, F, FR, skeletons, opts,
+                                                                                    parts, pairs)
+        pairs.close()
+        log.info("registered %d parts over %d frames (t=%d, %g%% features) in %.2f s", len(parts), n_frames, t, p,
+                 time.perf_counter() - t0)
+        return TemporalRegistration(markers, rotations, t, p, pair_results, rejected, unmeasured, opts, method="thesis")
+    reg = _register_chain(V, N, L, F, FR, skeletons, opts, parts, progress)
+    log.info("registered %d parts over %d frames from the kinematic chain (ICP: twists and the head; t=%d, %g%% "
+             "features) in %.2f s; twist from the chain in %d part-frames", len(parts), n_frames, t, p,
+             time.perf_counter() - t0, sum(len(u) for u in reg.twist_from_chain))
+    return reg
+
+
+def _tracker_confidence(skeleton: Skeleton) -> dict:
+    """The contract's optional per-part ``confidence`` of a tracked skeleton (the tracker's), values in [0, 1]."""
+    raw = skeleton.extra.get("confidence")
+    out = {}
+    if isinstance(raw, dict):
+        for p, v in raw.items():
+            if p in PART_IDS and isinstance(v, (int, float)) and np.isfinite(v):
+                out[p] = float(min(max(v, 0.0), 1.0))
+    return out
+
+
+def _axis_rotation(axis, angle) -> np.ndarray:
+    """Rotation by ``angle`` (radians) about the unit vector ``axis`` (Rodrigues)."""
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+
+
+def _register_chain(V, N, L, F, FR, skeletons, opts, parts, progress) -> TemporalRegistration:
+    """``method="chain"``: rotations from the kinematic chain, ICP for the twist of each limb part and for the head."""
+    n_frames, t, criteria = len(skeletons), opts.window, opts.criteria
+    J = np.stack([s.joints for s in skeletons])
+    K = kinematic_rotations(J)  # validates the joints; the torso parts' rotations, and the chain of the head
+    tw = {abs(k): w for k, w in temporal_weights(t).items()}
+    twist_parts = [q for q in parts if q not in TORSO_TRIADS and q != "head" and q not in opts.chain_only_parts]
+    pairs = progress_bar(total=(len(twist_parts) + ("head" in parts)) * sum(max(0, n_frames - k) for k in range(1, t + 1)),
+                         desc="register", unit="pair", enabled=progress)
+    R = np.zeros((n_frames, len(PART_NAMES), 3, 3))
+    markers = [dict() for _ in range(n_frames)]
+    from_chain = [set() for _ in range(n_frames)]
+    twist_conf = np.ones((n_frames, len(PART_NAMES)))  # share of the twist measured (1 for the torso)
+    pair_results: dict = {}
+    rejected: list = []
+    conditioning: dict = {}
+    head_markers = head_rotations = None
+    if "head" in parts:
+        chest = PART_IDS["chest"] - 1
+        parent = [{"chest": K[k, chest]} for k in range(n_frames)]
+        head_markers, head_rotations, pr, rj, _ = _register_parts_icp(V, N, L, F, FR, skeletons, opts, ["head"], pairs,
+                                                                      parent_rotations=parent)
+        pair_results.update(pr)
+        rejected += rj
+    refinement_iterations = opts.refinement_iterations
+    prior, smooth = np.radians(opts.twist_prior_degrees), np.radians(opts.twist_smoothness_degrees)
+    max_dis = None if opts.max_twist_disagreement is None else np.radians(opts.max_twist_disagreement)
+    s0 = skeletons[0]
+    for part in PART_ORDER:
+        i = PART_IDS[part] - 1
+        ja, jb = MAIN_BONE[part]
+        a_idx, b_idx = JOINT_INDEX[ja], JOINT_INDEX[jb]
+        bone = J[:, b_idx] - J[:, a_idx]
+        axis = bone / np.linalg.norm(bone, axis=1, keepdims=True)
+        if part in TORSO_TRIADS:
+            R[:, i] = K[:, i]
+        else:
+            q = PART_IDS[PART_PARENT[part]] - 1
+            carried = np.einsum("kab,b->ka", R[:, q], bone[0])
+            Rc = np.stack([rotation_between(carried[k], bone[k]) @ R[k, q] for k in range(n_frames)])
+            if part == "head":
+                R[:, i] = Rc
+                for k in range(n_frames):
+                    if head_rotations is not None and "head" in head_rotations[k]:
+                        R[k, i] = head_rotations[k]["head"]
+                    elif k:
+                        from_chain[k].add(part)
+                        twist_conf[k, i] = 0.0
+            elif part not in twist_parts:
+                R[:, i] = Rc
+                from_chain_frames = range(1, n_frames)
+                for k in from_chain_frames:
+                    from_chain[k].add(part)
+                twist_conf[1:, i] = 0.0
+            else:
+                links = _twist_links(part, V, N, L, F, FR, J, Rc, axis, criteria, refinement_iterations, opts, tw,
+                                     pairs, pair_results, rejected, conditioning)
+                if part in HINGE_CHILD and opts.hinge_noise is not None:
+                    for key, (d, w) in _hinge_links(part, J, Rc, opts.hinge_noise).items():
+                        if key in links:  # two independent measurements of the same link: inverse-variance mean
+                            d0, w0 = links[key]
+                            links[key] = ((d0 * w0 + d * w) / (w0 + w), w0 + w)
+                        else:
+                            links[key] = (d, w)
+                fused = fuse_twists(n_frames, links, prior_sigma=prior, smoothness_sigma=smooth,
+                                    max_disagreement=max_dis)
+                rejected += [(part, n, m) for n, m in fused.rejected]
+                for k in range(n_frames):
+                    R[k, i] = _axis_rotation(axis[k], fused.twist[k]) @ Rc[k]
+                    if k and fused.information[k] == 0:
+                        from_chain[k].add(part)
+                twist_conf[:, i] = fused.confidence
+                if any(part in u for u in from_chain):
+                    log.info("%s: twist from the chain in %d of %d frames", part,
+                             sum(part in u for u in from_chain), n_frames)
+        virtual = np.asarray(s0.markers[part], float) if part in s0.markers else default_virtual_marker(s0, part)
+        mid0 = (J[0, a_idx] + J[0, b_idx]) / 2.0
+        for k in range(n_frames):
+            if part == "head" and head_markers is not None and "head" in head_markers[k]:
+                markers[k][part] = head_markers[k]["head"]
+                continue
+            mid = (J[k, a_idx] + J[k, b_idx]) / 2.0
+            markers[k][part] = np.stack([J[k, a_idx], J[k, b_idx], R[k, i] @ (virtual - mid0) + mid])
     pairs.close()
-    log.info("registered %d parts over %d frames (t=%d, %g%% features) in %.2f s", len(parts), n_frames, t, p,
-             time.perf_counter() - t0)
-    return TemporalRegistration(markers, rotations, t, p, pair_results, rejected, unmeasured, opts)
+    rotations = [{p: R[k, PART_IDS[p] - 1] for p in PART_NAMES} for k in range(n_frames)]
+    confidence = []
+    for k, s in enumerate(skeletons):
+        tc = _tracker_confidence(s)
+        confidence.append({p: float(tc.get(p, 1.0) * (1.0 - CHAIN_TWIST_DISCOUNT * (1.0 - twist_conf[k, PART_IDS[p] - 1])))
+                           for p in PART_NAMES})
+    return TemporalRegistration(markers, rotations, t, opts.feature_percentile, pair_results, rejected,
+                                [set() for _ in range(n_frames)], opts, method="chain", twist_from_chain=from_chain,
+                                confidence=confidence, twist_conditioning=conditioning)
+
+
+def _twist_links(part, V, N, L, F, FR, J, Rc, axis, criteria, refinement_iterations, opts, tw, pairs, pair_results,
+                 rejected, conditioning) -> dict:
+    """The accepted pairwise twists of one part: ``(n, m) -> (twist relative to the chain's step, weight)``."""
+    from scipy.spatial import cKDTree
+
+    n_frames, t = len(V), opts.window
+    pid = PART_IDS[part]
+    ja, jb = (JOINT_INDEX[j] for j in MAIN_BONE[part])
+    idx = [np.flatnonzero(lab == pid) for lab in L]
+    ok = [len(ix) >= MIN_PART_VERTICES for ix in idx]
+    src = [ix[F[f][ix]] if len(ix[F[f][ix]]) >= 3 else ix for f, ix in enumerate(idx)]
+    fine = idx if FR is None else [ix[FR[f][ix]] if len(ix[FR[f][ix]]) >= len(s) else ix
+                                   for f, (ix, s) in enumerate(zip(idx, src))]
+    trees: dict = {}
+    links: dict = {}
+    for k in range(1, t + 1):
+        for n in range(n_frames - k):
+            pairs.update(1)
+            m = n + k
+            if not (ok[n] and ok[m]):
+                continue
+            bn, bm = (J[n, ja], J[n, jb]), (J[m, ja], J[m, jb])
+            init = _predicted_transform(bn, bm, Rc[m] @ Rc[n].T)
+            mid = (bm[0] + bm[1]) / 2.0
+            s_i, d_i = src[n], idx[m]
+            refine = {} if not refinement_iterations or len(s_i) >= len(fine[n]) else dict(
+                refinement_points=V[n][fine[n]], refinement_normals=N[n][fine[n]],
+                refinement_iterations=int(refinement_iterations))
+            res = register_twist(V[n][s_i], N[n][s_i], V[m][d_i], N[m][d_i], axis_point=mid, axis_direction=axis[m],
+                                 init=init, criteria=criteria, **refine)
+            pair_results[(part, n, m)] = res
+            if _link_failed(res, V[n][idx[n]], V[m][d_i]):
+                rejected.append((part, n, m))
+                continue
+            T = res.transformation
+            P = V[n][s_i] @ T[:3, :3].T + T[:3, 3]
+            NP = N[n][s_i] @ T[:3, :3].T
+            if m not in trees:
+                tree = cKDTree(V[m][d_i])
+                spacing = float(np.median(tree.query(V[m][d_i], k=2)[0][:, 1])) if len(d_i) > 1 else 0.0
+                trees[m] = (tree, spacing)
+            tree, spacing = trees[m]
+            dist, j = tree.query(P)
+            inl = dist <= max(TWIST_FIT_DISTANCE * float(np.linalg.norm(bm[1] - bm[0])), TWIST_FIT_SPACINGS * spacing)
+            fitness = float(inl.mean())
+            if inl.sum() < 3:
+                conditioning[(part, n, m)] = 0.0
+                rejected.append((part, n, m))
+                continue
+            Q, NQ = V[m][d_i][j[inl]], N[m][d_i][j[inl]]
+            resid = np.einsum("ij,ij->i", P[inl] - Q, NQ)
+            cond, sigma = twist_conditioning(P[inl], NP[inl], axis_point=mid, axis_direction=axis[m], residuals=resid)
+            conditioning[(part, n, m)] = cond
+            if cond < opts.min_twist_conditioning or fitness < opts.min_twist_fitness or not np.isfinite(sigma):
+                log.debug("%s: twist %d -> %d not accepted (conditioning %.3f, fitness %.2f)", part, n, m, cond,
+                          fitness)
+                rejected.append((part, n, m))
+                continue
+            sigma = max(sigma, np.radians(MIN_TWIST_SIGMA))
+            delta = signed_twist_angle(T[:3, :3] @ init[:3, :3].T, axis[m])
+            links[(n, m)] = (delta, tw[k] / tw[1] / sigma ** 2)
+    return links
+
+
+def _hinge_links(part, J, Rc, noise) -> dict:
+    """Twists of a hinge's parent part from the plane of its two bones: ``(n, m) -> (twist, weight)``.
+
+    The elbow and the knee bend about an axis fixed in the upper arm (upper
+    leg): the axis ``h = u × l`` (``u`` the part's bone, ``l`` the next bone)
+    turns with the part's twist about ``u``. The twist from frame ``n`` to
+    ``m`` on top of the chain's step ``S = Rc[m] Rc[n]^T`` is the signed angle
+    about ``u_m`` from ``S h_n`` to ``h_m``. Its standard error is
+    ``noise / sin(bend)`` per frame (``noise``: the joints' error
+    perpendicular to the lower bone, as a share of its length), the two frames
+    added in quadrature. Links: frame 0 and the most bent frame to every other
+    frame bent more than :data:`MIN_HINGE_BEND`.
+    """
+    a, b = (JOINT_INDEX[j] for j in MAIN_BONE[part])
+    c = JOINT_INDEX[HINGE_CHILD[part]]
+    u = J[:, b] - J[:, a]
+    lo = J[:, c] - J[:, b]
+    h = np.cross(u, lo)
+    s = np.linalg.norm(h, axis=1) / (np.linalg.norm(u, axis=1) * np.linalg.norm(lo, axis=1))
+    bent = s >= np.sin(np.radians(MIN_HINGE_BEND))
+    h = np.where(bent[:, None], h / np.maximum(np.linalg.norm(h, axis=1, keepdims=True), 1e-300), 0.0)
+    var = np.where(bent, (noise / np.maximum(s, 1e-12)) ** 2, np.inf)
+    n_frames = len(J)
+    out = {}
+    anchors = [0] + ([int(np.argmax(s))] if bent.any() and int(np.argmax(s)) != 0 else [])
+    for r in anchors:
+        if not bent[r]:
+            continue
+        for m in range(n_frames):
+            if m == r or not bent[m]:
+                continue
+            n_, m_ = min(r, m), max(r, m)
+            if (n_, m_) in out:
+                continue
+            Sh = Rc[m_] @ Rc[n_].T @ h[n_]
+            ax = u[m_] / np.linalg.norm(u[m_])
+            ang = float(np.arctan2(np.cross(Sh, h[m_]) @ ax, Sh @ h[m_]))
+            out[(n_, m_)] = (ang, 1.0 / (var[n_] + var[m_]))
+    return out
