@@ -1,4 +1,4 @@
-"""``meshlab-filters register RUN --window t --feature-percentile 20``: rotations of the parts of a tracked sequence.
+"""``meshlab-filters register RUN [--method chain|thesis] --window t --feature-percentile 20``: rotations of the parts.
 
 Runs :func:`meshlab_filters.pipeline.register_folder.register_tracked_folder`
 on a tracked output folder and writes ``markers`` and ``rotations`` into every
@@ -28,12 +28,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     still work, hidden from the help).
     """
     from meshlab_filters.registration.icp import ERRORS, UPDATES
-    from meshlab_filters.registration.options import TemporalRegistrationOptions
+    from meshlab_filters.registration.options import METHODS, TemporalRegistrationOptions
 
     d = TemporalRegistrationOptions()
     percent = number_in(0, 100, include_low=False, include_high=True)
     parser.add_argument("out", metavar="RUN", help="output folder of a 'track' run (skeletons/ and meshes/); "
                                                    "its skeletons are updated")
+    parser.add_argument("--method", choices=METHODS, default=d.method,
+                        help="chain (default): rotations from the kinematic chain of the tracked joints, ICP only for "
+                             "the twist of each limb part about its bone (where its features constrain it) and for the "
+                             "head; no gaps. thesis: every part by the multi-temporal ICP of thesis 6.3 (parts it "
+                             "cannot measure are left out)")
     parser.add_argument("--window", "-t", type=int_at_least(1), default=d.window,
                         help="frames on each side registered with each frame, t of eq. 6.4 (default: %(default)s; "
                              "t = 1 accumulates the small bias of each step, see docs/benchmarks/registration.md)")
@@ -77,7 +82,7 @@ def registration_options(args: argparse.Namespace):
 
     parts = tuple(p.strip() for p in args.parts.split(",") if p.strip()) or None
     return TemporalRegistrationOptions.from_keywords(
-        None, window=args.window, feature_percentile=args.feature_percentile, parts=parts, error=args.error,
+        None, method=getattr(args, "method", "chain"), window=args.window, feature_percentile=args.feature_percentile, parts=parts, error=args.error,
         update=args.update, max_iterations=args.max_iterations,
         keep_skeleton_joints=args.keep_skeleton_joints, normal_smoothing=args.normal_smoothing,
         objective_normal_smoothing=args.objective_normal_smoothing, refinement_iterations=args.refinement_iterations,
@@ -108,4 +113,10 @@ def summary_line(summary: dict, out) -> str:
     unmeasured = summary.get("unmeasured_part_frames", 0)
     if unmeasured:
         text += f"; {plural(unmeasured, 'part rotation')} not measured (see report.json)"
+    from_chain = summary.get("twist_from_chain_part_frames", 0)
+    if from_chain:
+        text += f"; twist from the chain in {plural(from_chain, 'part-frame')}"
+    uncertain = summary.get("uncertain_part_frames", 0)
+    if uncertain:
+        text += f", {uncertain} uncertain (see report.json)"
     return f"{text} -> {RunLayout(out).skeletons_dir}"

@@ -22,21 +22,24 @@ from meshlab_filters.model.body_model import PART_NAMES
 from meshlab_filters.model.skeleton import read_skeleton, write_skeleton
 from meshlab_filters.progress import progress_bar
 from meshlab_filters.registration.options import TemporalRegistrationOptions
-from meshlab_filters.registration.register_parts_over_time import (REGISTRATION_KEY, UNMEASURED_KEY, TemporalRegistration,
-                                                                   register_parts_over_time)
+from meshlab_filters.registration.register_parts_over_time import (REGISTRATION_KEY, ROTATION_CONFIDENCE_KEY,
+                                                                   TWIST_FROM_CHAIN_KEY, UNMEASURED_KEY,
+                                                                   TemporalRegistration, register_parts_over_time)
 
 log = logging.getLogger(__name__)
 
 __all__ = ["register_tracked_folder"]
 
 
-#: What the record says besides the options; ``version`` 5: the record is ``TemporalRegistrationOptions.record()``.
-_METHOD = {"method": "normal-weighted ICP, multi-temporal (thesis 6.3)", "version": 5}
+#: What the record says besides the options, per method; ``version`` 6: the record is
+#: ``TemporalRegistrationOptions.record()`` (with ``method``) under these keys.
+_METHOD = {"chain": {"description": "kinematic chain; ICP for limb twists and the head (issue 17)", "version": 6},
+           "thesis": {"description": "normal-weighted ICP, multi-temporal (thesis 6.3)", "version": 6}}
 
 
 def _params_record(options: TemporalRegistrationOptions) -> dict:
     """The resume record of a registration: the method and every option (JSON values)."""
-    return {**_METHOD, **options.record()}
+    return {**_METHOD[options.method], **options.record()}
 
 
 def _record_registration(layout: RunLayout, record: dict, reg: TemporalRegistration, stems: list,
@@ -50,10 +53,17 @@ def _record_registration(layout: RunLayout, record: dict, reg: TemporalRegistrat
         frames[s] = {"status": "done", "unmeasured": sorted(reg.unmeasured[f], key=PART_NAMES.index),
                      "icp_not_converged": icp,
                      "rejected_links": sum(1 for _, n, m in reg.rejected_links if f in (n, m))}
+        if reg.method == "chain":
+            frames[s]["twist_from_chain"] = sorted(reg.twist_from_chain[f], key=PART_NAMES.index)
+            frames[s]["uncertain_parts"] = reg.uncertain(f)
+    extra = {}
+    if reg.method == "chain":
+        extra = {"frames_uncertain": [s for f, s in enumerate(stems) if reg.uncertain(f)]}
     record_stage(layout.path, "register", parameters=record,
                  seconds=summary["seconds"], frames=frames,
                  summary={**summary, "not_converged": [f"{p}: {stems[n]} -> {stems[m]}" for p, n, m in not_converged],
-                          "frames_with_unmeasured_parts": [s for f, s in enumerate(stems) if reg.unmeasured[f]]},
+                          "frames_with_unmeasured_parts": [s for f, s in enumerate(stems) if reg.unmeasured[f]],
+                          **extra},
                  outputs=[layout.skeletons_dir])
 
 
@@ -65,7 +75,13 @@ def register_tracked_folder(out_dir, *, options: TemporalRegistrationOptions | N
     ``skeletons/<stem>.json`` for every frame (natural order of stems), and
     writes ``markers`` (virtual marker per part) and ``rotations`` (per part,
     relative to the first frame) into every skeleton JSON, atomically, keeping
-    all other keys. The method and every option (``options.record()``) are
+    all other keys. With ``method="chain"`` (the default) every part has a
+    rotation in every frame; the parts whose twist about the bone is the
+    kinematic chain's are listed under ``twist_from_chain`` and each part's
+    confidence in [0, 1] under ``rotation_confidence`` (the contract's
+    ``confidence`` is the tracker's and is left as it is); with
+    ``method="thesis"`` parts that could not be measured are listed under
+    ``unmeasured_rotations`` and have no rotation. The method and every option (``options.record()``) are
     recorded under ``"registration"`` and as the ``register`` stage's
     ``parameters`` in ``report.json``; a frame whose record already matches is
     not written again, and when every frame matches nothing is computed (unless
@@ -133,6 +149,13 @@ def register_tracked_folder(out_dir, *, options: TemporalRegistrationOptions | N
             sk.extra[UNMEASURED_KEY] = sorted(reg.unmeasured[f], key=PART_NAMES.index)
         else:
             sk.extra.pop(UNMEASURED_KEY, None)
+        # method "chain": every part has a rotation; the parts whose twist is the chain's, and the confidence
+        if reg.method == "chain":
+            sk.extra[TWIST_FROM_CHAIN_KEY] = sorted(reg.twist_from_chain[f], key=PART_NAMES.index)
+            sk.extra[ROTATION_CONFIDENCE_KEY] = {p: round(float(c), 4) for p, c in reg.confidence[f].items()}
+        else:
+            sk.extra.pop(TWIST_FROM_CHAIN_KEY, None)
+            sk.extra.pop(ROTATION_CONFIDENCE_KEY, None)
         sk.extra[REGISTRATION_KEY] = json.loads(json.dumps(record))
         write_skeleton(layout.skeleton_path(s), sk)
         written += 1
@@ -143,7 +166,11 @@ def register_tracked_folder(out_dir, *, options: TemporalRegistrationOptions | N
                "mean_iterations": float(np.mean([r.n_iterations for r in res])) if res else 0.0,
                "converged": int(sum(r.converged for r in res)),
                "rejected_links": len(reg.rejected_links),
-               "unmeasured_part_frames": int(sum(len(u) for u in reg.unmeasured))}
+               "unmeasured_part_frames": int(sum(len(u) for u in reg.unmeasured)),
+               "method": reg.method}
+    if reg.method == "chain":
+        summary["twist_from_chain_part_frames"] = int(sum(len(u) for u in reg.twist_from_chain))
+        summary["uncertain_part_frames"] = int(sum(len(reg.uncertain(f)) for f in range(len(stems))))
     log.info("%s: registration written for %d of %d frames", out, written, len(stems))
     _record_registration(layout, record, reg, stems, summary)
     return summary

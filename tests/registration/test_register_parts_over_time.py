@@ -79,7 +79,7 @@ def test_temporal_weights_are_those_of_eq_6_4():
 
 def test_head_rotation_recovered(sequence):
     V, F, L, S, R = sequence
-    reg = register_parts_over_time(V, None, L, S, faces=F, window=1, feature_percentile=20)
+    reg = register_parts_over_time(V, None, L, S, faces=F, window=1, feature_percentile=20, method="thesis")
     assert isinstance(reg, TemporalRegistration) and "t=1" in repr(reg)
     assert reg.parts == ["head"]
     actual, rel = errors_against(reg, R)
@@ -100,7 +100,7 @@ def test_head_rotation_recovered(sequence):
 
 def test_window_1_is_the_chain_of_consecutive_registrations(sequence):
     V, F, L, S, R = sequence
-    reg = register_parts_over_time(V[:5], None, L[:5], S[:5], faces=F[:5], window=1)
+    reg = register_parts_over_time(V[:5], None, L[:5], S[:5], faces=F[:5], window=1, method="thesis")
     for k in range(1, 5):
         T = reg.pair_results[("head", k - 1, k)].transformation
         assert np.allclose(reg.markers[k]["head"], apply_transform(T, reg.markers[k - 1]["head"]), atol=1e-9)
@@ -157,7 +157,7 @@ def _write_folder(root, sequence, n=6):
 def test_tracked_folder_is_updated_and_resumable(tmp_path, sequence):
     pytest.importorskip("pymeshlab")
     _write_folder(tmp_path, sequence)
-    summary = register_tracked_folder(tmp_path, window=2, feature_percentile=20)
+    summary = register_tracked_folder(tmp_path, window=2, feature_percentile=20, method="thesis")
     assert summary["written"] == 6 and summary["skipped"] == 0
     R = sequence[4]
     for k in range(6):
@@ -166,15 +166,15 @@ def test_tracked_folder_is_updated_and_resumable(tmp_path, sequence):
         assert sk.extra[REGISTRATION_KEY]["window"] == 2
         assert set(sk.markers) == {"head"} and set(sk.rotations) == {"head"}
         assert rotation_angle_degrees(sk.rotations["head"] @ R[k].T) < 3.0
-    again = register_tracked_folder(tmp_path, window=2, feature_percentile=20)
+    again = register_tracked_folder(tmp_path, window=2, feature_percentile=20, method="thesis")
     assert again["written"] == 0 and again["skipped"] == 6
     # an interrupted run: one frame lost its record -> only that one is written
     sk = read_skeleton(tmp_path / "skeletons" / "f4.json")
     del sk.extra[REGISTRATION_KEY]
     write_skeleton(tmp_path / "skeletons" / "f4.json", sk)
-    assert register_tracked_folder(tmp_path, window=2, feature_percentile=20)["written"] == 1
-    assert register_tracked_folder(tmp_path, window=1, feature_percentile=20)["written"] == 6   # new parameters
-    assert register_tracked_folder(tmp_path, window=1, feature_percentile=20, force=True)["written"] == 6
+    assert register_tracked_folder(tmp_path, window=2, feature_percentile=20, method="thesis")["written"] == 1
+    assert register_tracked_folder(tmp_path, window=1, feature_percentile=20, method="thesis")["written"] == 6   # new parameters
+    assert register_tracked_folder(tmp_path, window=1, feature_percentile=20, force=True, method="thesis")["written"] == 6
 
 
 def test_register_command(tmp_path, sequence, capsys):
@@ -210,14 +210,14 @@ def test_a_part_missing_in_a_frame_is_unmeasured_not_identity(sequence):
     n = 8
     L2 = [lab.copy() for lab in L[:n]]
     L2[4][:] = 0                                  # the head is lost in frame 5
-    reg = register_parts_over_time(V[:n], None, L2, S[:n], faces=F[:n], window=1, parts=["head"])
+    reg = register_parts_over_time(V[:n], None, L2, S[:n], faces=F[:n], window=1, parts=["head"], method="thesis")
     # with t = 1 nothing connects frames 5.. to frame 1: unmeasured, and no rotation or marker is written
     for k in range(n):
         assert ("head" in reg.unmeasured[k]) == (k >= 4)
         assert ("head" in reg.rotations[k]) == (k < 4)
         assert ("head" in reg.markers[k]) == (k < 4)
     # with t = 2 the links 4 -> 6 bridge the gap: only frame 5 is unmeasured, the others stay accurate
-    reg2 = register_parts_over_time(V[:n], None, L2, S[:n], faces=F[:n], window=2, parts=["head"])
+    reg2 = register_parts_over_time(V[:n], None, L2, S[:n], faces=F[:n], window=2, parts=["head"], method="thesis")
     assert [k for k in range(n) if "head" in reg2.unmeasured[k]] == [4]
     for k in range(n):
         if k != 4:
@@ -238,7 +238,7 @@ def test_tracked_folder_says_which_rotations_are_unmeasured(tmp_path, sequence):
         q = L[k].astype(float) * (0 if k == 3 else 1)     # head lost in frame 4
         adapter.save_mesh(tmp_path / "meshes" / f"f{k}.ply", MeshData(V[k], F[k], vertex_quality=q))
         write_skeleton(tmp_path / "skeletons" / f"f{k}.json", S[k])
-    register_tracked_folder(tmp_path, window=1, parts=["head"])
+    register_tracked_folder(tmp_path, window=1, parts=["head"], method="thesis")
     for k in range(n):
         sk = read_skeleton(tmp_path / "skeletons" / f"f{k}.json")
         assert ("head" in sk.rotations) == (k < 3)
