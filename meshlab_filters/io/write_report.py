@@ -69,8 +69,14 @@ SECTIONS = {
 #: A part's rotation error (degrees) above which its frame is called out.
 ROTATION_ERROR_THRESHOLD = 30.0
 
-#: Skeleton key that ``register`` writes with the parts whose rotation it could not measure.
+#: Skeleton key that ``register`` writes with the parts whose rotation it could not measure (``--method thesis``).
 UNMEASURED_KEY = "unmeasured_rotations"
+#: Skeleton keys that ``register --method chain`` writes: the parts whose twist about their bone is the
+#: kinematic chain's, and each part's rotation confidence in [0, 1].
+TWIST_FROM_CHAIN_KEY = "twist_from_chain"
+ROTATION_CONFIDENCE_KEY = "rotation_confidence"
+#: A part whose rotation confidence is below this is flagged uncertain in its frame.
+UNCERTAIN_BELOW = 0.5
 
 
 class ReportError(MeshlabFiltersError):
@@ -188,6 +194,47 @@ def _registered(run: RunData) -> bool:
     return any(sk.rotations or UNMEASURED_KEY in sk.extra for sk in run.skeletons.values())
 
 
+def _chain_outputs(run: RunData, out: dict) -> str:
+    """``twist_from_chain``, ``confidence`` and ``uncertain`` of :func:`summarise_rotations`; the headline's clause."""
+    stems = [s for s in run.stems if s in run.skeletons]
+    from_chain, conf = {}, {}
+    for s in stems:
+        ex = run.skeletons[s].extra
+        for p in ex.get(TWIST_FROM_CHAIN_KEY) or ():
+            if p in PART_IDS:
+                from_chain.setdefault(p, []).append(s)
+        c = ex.get(ROTATION_CONFIDENCE_KEY)
+        if isinstance(c, dict):
+            for p, v in c.items():
+                if p in PART_IDS and isinstance(v, (int, float)) and np.isfinite(v):
+                    conf.setdefault(p, {})[s] = float(v)
+    out["twist_from_chain"] = {p: from_chain[p] for p in PART_NAMES if p in from_chain}
+    out["confidence"] = {}
+    out["uncertain"] = {}
+    for p in PART_NAMES:
+        if p not in conf:
+            continue
+        v = conf[p]
+        f = min(v, key=v.get)
+        out["confidence"][p] = {"median": float(np.median(list(v.values()))), "min": v[f], "frame": f}
+        low = [s for s in stems if v.get(s, 1.0) < UNCERTAIN_BELOW]
+        if low:
+            out["uncertain"][p] = low
+    out["frames_uncertain"] = [s for s in stems if any(s in v for v in out["uncertain"].values())]
+    if not conf and not from_chain:
+        return ""
+    k = sum(len(v) for v in out["twist_from_chain"].values())
+    text = f"; twist from the chain in {k} part-frames" if k else "; every twist measured"
+    u = out["frames_uncertain"]
+    if u:
+        worst = sorted(out["uncertain"].items(), key=lambda kv: (-len(kv[1]), PART_NAMES.index(kv[0])))
+        text += (f"; uncertain (confidence < {UNCERTAIN_BELOW:g}) in {_count(len(u), 'frame')} ({_ranges(u, run.stems)}: "
+                 + ", ".join(f"{p} in {len(v)}" for p, v in worst[:3]) + (", ..." if len(worst) > 3 else "") + ")")
+    elif conf:
+        text += "; no frame uncertain"
+    return text
+
+
 def summarise_rotations(run: RunData, gt: dict | None = None, *, threshold: float = ROTATION_ERROR_THRESHOLD) -> dict:
     """What the part rotations of a run say, and the headline sentence of the report.
 
@@ -209,7 +256,11 @@ def summarise_rotations(run: RunData, gt: dict | None = None, *, threshold: floa
         ``registered`` (bool), ``unmeasured`` (part -> stems),
         ``unmeasured_part_frames``, ``frames_with_unmeasured`` (stems),
         ``no_skeleton`` (stems),
-        ``headline`` (str) and, with ground truth, ``median_error``,
+        ``headline`` (str); after ``register --method chain``,
+        ``twist_from_chain`` (part -> stems), ``confidence`` (part ->
+        ``median``, ``min``, ``frame``), ``uncertain`` (part -> stems whose
+        confidence is below :data:`UNCERTAIN_BELOW`) and ``frames_uncertain``;
+        and, with ground truth, ``median_error``,
         ``worst_part``, ``worst_part_median``, ``worst_error``,
         ``worst_frame``, ``over_threshold`` (part -> stems) and
         ``per_part`` (part -> ``median``, ``max``, ``frame``).
@@ -233,6 +284,7 @@ def summarise_rotations(run: RunData, gt: dict | None = None, *, threshold: floa
                       f"of {n} frames ({parts})")
     else:
         unmeasured = "every part measured in every frame" + (" with a skeleton" if out["no_skeleton"] else "")
+    unmeasured += _chain_outputs(run, out)
     if out["no_skeleton"]:
         k = len(out["no_skeleton"])
         unmeasured += (f"; {k} frame{' has' if k == 1 else 's have'} no skeleton ({'it' if k == 1 else 'they'} failed): "
@@ -529,13 +581,16 @@ def make_figures(run: RunData, gt: dict | None = None, *, report: dict | None = 
             ax.plot(x, a, "o-", color=_color(part), ms=2.5, lw=1.6, label="measured")
             miss = [i for i, s in enumerate(stems) if s in rot["unmeasured"].get(part, ())]
             _mark_frames(ax, miss, stems, color="#999999", label="not measured")
+            unsure = [i for i, s in enumerate(stems) if s in (rot.get("uncertain") or {}).get(part, ())]
+            _mark_frames(ax, unsure, stems, color="#dd8452", label="uncertain")
             _mark_frames(ax, failed, stems, color="#c44e52", label="no skeleton (failed)")
             if miss:
                 ax.plot(miss, np.zeros(len(miss)), "x", color="#555555", ms=4)
             bad = (rot.get("over_threshold") or {}).get(part, [])
             ax.set_title(f"{part}" + (f" · {len(miss)} not measured" if miss else "")
+                         + (f" · {len(unsure)} uncertain" if unsure else "")
                          + (f" · {len(bad)} >{ROTATION_ERROR_THRESHOLD:.0f}° off" if bad else ""), fontsize=8,
-                         color="#b00000" if (miss or bad) else "black")
+                         color="#b00000" if (miss or bad or unsure) else "black")
             ax.set_ylim(-5, 185)
             _frames_axis(ax, stems)
             ax.label_outer()
@@ -554,7 +609,8 @@ def make_figures(run: RunData, gt: dict | None = None, *, report: dict | None = 
                              "One panel per part: the angle of its rotation since frame 1" +
                              (" (dashed: the true angle)" if truth else "") +
                              ". Grey frames with × are frames where the rotation was not measured: the curve has a gap "
-                             "there, it does not mean the part stood still. A panel title in red names what went "
+                             "there, it does not mean the part stood still; orange frames are uncertain (confidence "
+                             f"below {UNCERTAIN_BELOW:g}). A panel title in red names what went "
                              "wrong." + (" The angle alone can match while the axis is wrong: the error map below "
                                          "shows the full difference." if truth else ""), _fig_png(fig))
 
@@ -776,22 +832,46 @@ def _rotation_table(run: RunData, rot: dict) -> str:
         return ""
     per = rot.get("per_part") or {}
     over = rot.get("over_threshold") or {}
+    conf = rot.get("confidence") or {}
+    chain = rot.get("twist_from_chain") or {}
+    unc = rot.get("uncertain") or {}
+    chained = bool(conf or chain)
     head = "<tr><th>part</th><th>frames not measured</th>" + (
-        f"<th>median error</th><th>worst error</th><th>frames over {ROTATION_ERROR_THRESHOLD:.0f}°</th>" if per else "") + "</tr>"
+        "<th>twist from the chain</th>" if chained else "") + (
+        f"<th>median error</th><th>worst error</th><th>frames over {ROTATION_ERROR_THRESHOLD:.0f}°</th>" if per else
+        ("<th>confidence: median</th><th>lowest</th>" if conf else "")) + (
+        f"<th>frames uncertain (confidence &lt; {UNCERTAIN_BELOW:g})</th>" if chained else "") + "</tr>"
     body = []
     for p in PART_NAMES:
         miss = rot["unmeasured"].get(p, [])
         cells = f"<td>{_chip(p)}{p}</td><td>{len(miss)}" + (f": {html.escape(_ranges(miss, run.stems))}" if miss else "") + "</td>"
+        if chained:
+            c = chain.get(p, [])
+            cells += f"<td>{len(c)}" + (f": {html.escape(_ranges(c, run.stems))}" if c else "") + "</td>"
         if per:
             e = per.get(p)
             cells += (f"<td>{e['median']:.1f}°</td><td>{e['max']:.1f}° ({html.escape(e['frame'])})</td>" if e else "<td>-</td><td>-</td>")
             o = over.get(p, [])
             cells += f"<td>{len(o)}" + (f": {html.escape(_ranges(o, run.stems))}" if o else "") + "</td>"
-        bad = bool(miss) or bool(over.get(p))
+        elif conf:
+            c = conf.get(p)
+            cells += (f"<td>{c['median']:.2f}</td><td>{c['min']:.2f} ({html.escape(c['frame'])})</td>" if c else "<td>-</td><td>-</td>")
+        if chained:
+            u = unc.get(p, [])
+            cells += f"<td>{len(u)}" + (f": {html.escape(_ranges(u, run.stems))}" if u else "") + "</td>"
+        bad = bool(miss) or bool(over.get(p)) or bool(unc.get(p))
         body.append(f"<tr{' class=bad' if bad else ''}>{cells}</tr>")
-    return (f"<h3>Rotations per part</h3><p class='caption'>Frames where a part's rotation was not measured (the part was "
-            "missing or too small, or no chain of accepted registrations reached frame 1)"
-            + (", and the error against ground truth" if per else "") + ".</p>"
+    caption = ("Frames where a part's rotation was not measured (the part was missing or too small, or no chain of "
+               "accepted registrations reached frame 1)")
+    if chained:
+        caption = ("Every part has a rotation in every frame: its swing from the tracked bones, its twist about the bone "
+                   "measured by ICP where the part's features constrain it, otherwise the kinematic chain's (the parent's "
+                   "twist; for the head, the chain's whole rotation). The confidence (0-1) is the tracker's trust in the "
+                   "part times a discount where the twist is the chain's; frames below "
+                   f"{UNCERTAIN_BELOW:g} are flagged uncertain")
+    return (f"<h3>Rotations per part</h3><p class='caption'>{caption}"
+            + (", and the error against ground truth (median and worst over frames)" if per else
+               (", and each part's confidence (median and lowest over frames)" if conf else "")) + ".</p>"
             f"<table>{head}{''.join(body)}</table>")
 
 
