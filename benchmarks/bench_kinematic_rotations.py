@@ -1,32 +1,39 @@
-"""Rotation error per part: the kinematic chain (true and tracked joints) against today's registration (issue 17).
+"""Rotation error per part: register's default (the chain + ICP twists) against the chain alone and the thesis's method (issue 17).
 
 Usage (from the repository root)::
 
-    python benchmarks/bench_kinematic_rotations.py [--work /tmp/k1] [--motions turn360 walk]
-        [--body procedural] [--frames 20] [--vertices 8000] [--markdown FILE]
+    python benchmarks/bench_kinematic_rotations.py [--work /tmp/k2] [--sequences turn360 walk ...]
+        [--vertices 8000] [--markdown FILE]
 
-For every motion, in ``WORK/MOTION`` (each step skipped when its folder exists):
+Sequences (:data:`SEQUENCES`): ``turn360`` (40 frames), ``walk`` and ``dance`` (20 frames) on both bodies, and
+two real captured motions (CMU clips through ``synth --motion bvh``): ``real_walk_makehuman`` (07_06, a
+straight walk, z up, millimetres, 35 frames) and ``real_turn`` (09_12 from 2.5 s, a walk with a 210° turn,
+40 frames). For each, in ``WORK/NAME`` (each step skipped when its folder exists):
 
-1. ``meshlab-filters synth --motion MOTION --frames 20 --vertices 8000 --body BODY --out WORK/MOTION``
-   (``frames/``, ``gt/skeletons/*.json`` with the true rotations);
-2. ``meshlab-filters track WORK/MOTION/frames --out WORK/MOTION/tracked
-   --skeleton WORK/MOTION/gt/skeletons/frame_0001.json --workers 1``;
-3. a copy of ``tracked`` to ``registered`` and ``meshlab-filters register WORK/MOTION/registered``
-   (defaults; it rewrites the copy's skeletons, so ``tracked`` keeps the tracked joints).
+1. ``meshlab-filters synth ... --vertices 8000 --out WORK/NAME`` (``frames/``, ``gt/skeletons/*.json``);
+2. ``meshlab-filters track WORK/NAME/frames --out WORK/NAME/tracked
+   --skeleton WORK/NAME/gt/skeletons/frame_0001.json --workers 1``;
+3. copies of ``tracked`` to ``registered_chain`` and ``registered_thesis``, then
+   ``meshlab-filters register WORK/NAME/registered_chain --method chain --json`` (the default) and
+   ``meshlab-filters register WORK/NAME/registered_thesis --method thesis --json`` (the method until issue
+   17, "today"), one after the other in the same run; their ``seconds`` (reading the meshes included) over
+   the frames is the time per frame.
 
-Then, per part, the angle of ``R_est @ R_true.T`` (degrees), mean over all frames
-(frame 1 is the reference, error 0 by construction for every method), for
-(a) :func:`~meshlab_filters.registration.kinematic_rotations.kinematic_rotations` of the TRUE
-joints, (b) of the TRACKED joints, (c) the rotations ``register`` writes (a part it could not
-measure in a frame is left out of that frame's mean; the count is shown).
+Then, per part, the angle of ``R_est @ R_true.T`` (degrees), mean over all frames (frame 1 is the
+reference: 0 for every method), for (a) :func:`~meshlab_filters.registration.kinematic_rotations.kinematic_rotations`
+of the TRUE joints (what joints can see at best), (b) of the TRACKED joints (the baseline), (c) ``register
+--method chain``, (d) ``register --method thesis`` (a part it could not measure in a frame is left out of
+that frame's mean; the count is shown). For the head also the per-step error (the angle between the
+estimated and the true rotation from one frame to the next, mean over steps) and the accumulated error at
+frame 40 (or the last frame).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -39,58 +46,94 @@ from meshlab_filters.registration.kinematic_rotations import kinematic_rotations
 GROUPS = {"head": ("head",), "torso": ("chest", "body"),
           "arms": tuple(f"{s}_{p}" for s in "lr" for p in ("upper_arm", "lower_arm", "hand")),
           "legs": tuple(f"{s}_{p}" for s in "lr" for p in ("upper_leg", "lower_leg", "foot"))}
+MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
+#: name -> synth arguments (``--vertices`` and ``--out`` added)
+SEQUENCES = {
+    "turn360": ["--motion", "turn360", "--frames", 40],
+    "walk": ["--motion", "walk", "--frames", 20],
+    "dance": ["--motion", "dance", "--frames", 20],
+    "turn360_makehuman": ["--motion", "turn360", "--frames", 40, "--body", "makehuman"],
+    "walk_makehuman": ["--motion", "walk", "--frames", 20, "--body", "makehuman"],
+    "dance_makehuman": ["--motion", "dance", "--frames", 20, "--body", "makehuman"],
+    "real_walk_makehuman": ["--motion", "bvh", "--bvh", "{mocap}/07_06.bvh", "--frames", 35, "--body", "makehuman",
+                            "--scale", 1000, "--up", "z"],
+    "real_turn": ["--motion", "bvh", "--bvh", "{mocap}/09_12.bvh", "--start", 2.5, "--frames", 40],
+}
+METHODS = {"chain, true joints": None, "chain, tracked joints": None, "register (new default)": "chain",
+           "register --method thesis (today)": "thesis"}
 
 
-def _cli(*args):
+def _cli(*args, capture=False):
     exe = shutil.which("meshlab-filters") or str(Path(sys.executable).with_name("meshlab-filters"))
-    cmd = [exe, *map(str, args)]
-    print("$ meshlab-filters", " ".join(cmd[1:]), flush=True)
-    t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t0
+    cmd = [exe, "--no-progress", *map(str, args)]
+    print("$ meshlab-filters", " ".join(cmd[2:]), file=sys.stderr, flush=True)
+    out = subprocess.run(cmd, check=True, stdout=subprocess.PIPE if capture else subprocess.DEVNULL, text=True)
+    return out.stdout if capture else None
 
 
-def prepare(work: Path, motion: str, body: str, frames: int, vertices: int) -> Path:
-    d = work / motion if body == "procedural" else work / f"{motion}_{body}"
+def prepare(work: Path, name: str, vertices: int, mocap: Path) -> tuple[Path, dict]:
+    """Synthesise, track and register (both methods) one sequence; ``(folder, {method: seconds per frame})``."""
+    d = work / name
+    args = [str(a).format(mocap=mocap) for a in SEQUENCES[name]]
     if not (d / "gt" / "skeletons").is_dir():
-        _cli("synth", "--motion", motion, "--frames", frames, "--vertices", vertices, "--body", body, "--out", d,
-             "--no-progress")
-    if not (d / "tracked" / "skeletons").is_dir():
+        _cli("synth", *args, "--vertices", vertices, "--out", d)
+    if not (d / "tracked" / "report.json").is_file():
         _cli("track", d / "frames", "--out", d / "tracked", "--skeleton", d / "gt" / "skeletons" / "frame_0001.json",
              "--workers", 1)
-    if not (d / "registered" / "report.json").is_file():
-        if (d / "registered").exists():
-            shutil.rmtree(d / "registered")
-        shutil.copytree(d / "tracked", d / "registered")
-        _cli("register", d / "registered")
-    return d
+    per_frame = {}
+    for method in ("chain", "thesis"):
+        r = d / f"registered_{method}"
+        if r.exists():
+            shutil.rmtree(r)
+        shutil.copytree(d / "tracked", r)
+        summary = json.loads(_cli("register", r, "--method", method, "--json", capture=True).strip().splitlines()[-1])
+        per_frame[method] = summary["seconds"] / summary["frames"]
+    return d, per_frame
 
 
 def _skeletons(folder: Path):
-    return [read_skeleton(p) for p in sorted(folder.glob("frame_*.json"))]
+    return [read_skeleton(p) for p in sorted(folder.glob("*.json"))]
 
 
-def errors(d: Path) -> dict:
-    """``{method: (n_frames, 15) degrees (NaN = not measured)}`` for one prepared sequence."""
-    gt = _skeletons(d / "gt" / "skeletons")
-    tracked = _skeletons(d / "tracked" / "skeletons")
-    registered = _skeletons(d / "registered" / "skeletons")
-    n = min(len(gt), len(tracked), len(registered))
-    gt, tracked, registered = gt[:n], tracked[:n], registered[:n]
-    truth = np.stack([[s.rotations[p] for p in PART_NAMES] for s in gt])
-    ang = lambda R: rotation_angle_degrees(R @ np.swapaxes(truth, -1, -2))  # noqa: E731
-    out = {"chain, true joints": ang(kinematic_rotations(np.stack([s.joints for s in gt]))),
-           "chain, tracked joints": ang(kinematic_rotations(np.stack([s.joints for s in tracked])))}
-    reg = np.full((n, len(PART_NAMES)), np.nan)
-    for k, s in enumerate(registered):
+def _registered(folder: Path, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(errors (n, 15) with NaN where not measured, rotations (n, 15, 3, 3) with NaN likewise)``."""
+    sk = _skeletons(folder)[:len(truth)]
+    E = np.full(truth.shape[:2], np.nan)
+    R = np.full(truth.shape, np.nan)
+    for k, s in enumerate(sk):
         for i, p in enumerate(PART_NAMES):
             if p in s.rotations and p not in s.extra.get("unmeasured_rotations", ()):
-                reg[k, i] = rotation_angle_degrees(np.asarray(s.rotations[p]) @ truth[k, i].T)
-    out["register (today)"] = reg
-    return out
+                R[k, i] = np.asarray(s.rotations[p])
+                E[k, i] = rotation_angle_degrees(R[k, i] @ truth[k, i].T)
+    return E, R
 
 
-def table(name: str, errs: dict) -> str:
+def errors(d: Path) -> tuple[dict, dict]:
+    """``({method: (n_frames, 15) degrees (NaN = not measured)}, {method: head (per step, accumulated, frame)})``."""
+    gt = _skeletons(d / "gt" / "skeletons")
+    tracked = _skeletons(d / "tracked" / "skeletons")
+    n = min(len(gt), len(tracked))
+    gt, tracked = gt[:n], tracked[:n]
+    truth = np.stack([[s.rotations[p] for p in PART_NAMES] for s in gt])
+    ang = lambda R: rotation_angle_degrees(R @ np.swapaxes(truth, -1, -2))  # noqa: E731
+    rots = {"chain, true joints": kinematic_rotations(np.stack([s.joints for s in gt])),
+            "chain, tracked joints": kinematic_rotations(np.stack([s.joints for s in tracked]))}
+    out = {m: ang(R) for m, R in rots.items()}
+    for label, method in METHODS.items():
+        if method is not None:
+            out[label], rots[label] = _registered(d / f"registered_{method}" / "skeletons", truth)
+    h = PART_NAMES.index("head")
+    head = {}
+    last = min(n, 40) - 1
+    for m, R in rots.items():
+        steps = [rotation_angle_degrees((R[k, h] @ R[k - 1, h].T) @ (truth[k, h] @ truth[k - 1, h].T).T)
+                 for k in range(1, last + 1) if np.isfinite(R[k, h]).all() and np.isfinite(R[k - 1, h]).all()]
+        acc = rotation_angle_degrees(R[last, h] @ truth[last, h].T) if np.isfinite(R[last, h]).all() else np.nan
+        head[m] = (float(np.mean(steps)) if steps else np.nan, float(acc), last + 1)
+    return out, head
+
+
+def table(name: str, errs: dict, head: dict, per_frame: dict) -> tuple[str, dict]:
     methods = list(errs)
     lines = [f"### {name}", "", "| part | " + " | ".join(methods) + " |", "|---|" + "---:|" * len(methods)]
     for i, p in enumerate(PART_NAMES):
@@ -109,28 +152,53 @@ def table(name: str, errs: dict) -> str:
     worst = lambda e: ("none (all < 0.01°)" if np.nanmax(e) < 0.01  # noqa: E731
                        else f"{PART_NAMES[int(np.nanargmax(e))]} {np.nanmax(e):.1f}°")
     lines.append("| worst part | " + " | ".join(worst(per_part[m]) for m in methods) + " |")
-    chain, today = per_part.get("chain, tracked joints"), per_part.get("register (today)")
-    if chain is not None and today is not None:
-        lose = [f"{PART_NAMES[i]} ({chain[i]:.2f}° vs {today[i]:.2f}°)" for i in np.flatnonzero(chain > today)]
-        lines += ["", f"Chain (tracked joints) better than today's registration on {len(PART_NAMES) - len(lose)} of "
-                  f"{len(PART_NAMES)} parts" + (f"; worse on {', '.join(lose)}." if lose else ".")]
+    f = next(iter(head.values()))[2]
+    lines.append("| head per step | " + " | ".join(f"{head[m][0]:.2f}°" for m in methods) + " |")
+    lines.append(f"| head accumulated at frame {f} | " + " | ".join(f"{head[m][1]:.2f}°" for m in methods) + " |")
+    lines.append("| register time per frame | — | — | " + f"{per_frame['chain']:.3f} s ({per_frame['chain'] / per_frame['thesis']:.2f}× today) | "
+                 f"{per_frame['thesis']:.3f} s |")
+    chain, new = per_part["chain, tracked joints"], per_part["register (new default)"]
+    lose = [f"{PART_NAMES[i]} ({new[i]:.2f}° vs {chain[i]:.2f}°)" for i in np.flatnonzero(new > chain + 0.005)]
+    lines += ["", f"New default no worse than the chain (tracked joints) on {len(PART_NAMES) - len(lose)} of "
+              f"{len(PART_NAMES)} parts" + (f"; worse on {', '.join(lose)}." if lose else ".")]
+    row = {"chain": float(np.nanmean(chain)), "new": float(np.nanmean(new)),
+           "thesis": float(np.nanmean(per_part["register --method thesis (today)"])),
+           "worst_new": worst(new), "no_worse": len(PART_NAMES) - len(lose),
+           "head_step": head["register (new default)"][0], "head_acc": head["register (new default)"][1],
+           "head_step_thesis": head["register --method thesis (today)"][0],
+           "head_acc_thesis": head["register --method thesis (today)"][1], "head_frame": f,
+           "time_ratio": per_frame["chain"] / per_frame["thesis"]}
+    return "\n".join(lines), row
+
+
+def summary(rows: dict) -> str:
+    lines = ["| sequence | all parts: chain (tracked joints) | new default | thesis (today) | worst part, new | "
+             "parts no worse than chain | head per step, new (today) | head accumulated, new (today) | "
+             "register time per frame, new / today |", "|---|---:|---:|---:|---|---:|---:|---:|---:|"]
+    for name, r in rows.items():
+        lines.append(f"| {name} | {r['chain']:.2f}° | **{r['new']:.2f}°** | {r['thesis']:.2f}° | {r['worst_new']} | "
+                     f"{r['no_worse']} of 15 | {r['head_step']:.2f}° ({r['head_step_thesis']:.2f}°) | "
+                     f"{r['head_acc']:.2f}° ({r['head_acc_thesis']:.2f}°) at frame {r['head_frame']} | "
+                     f"{r['time_ratio']:.2f} |")
     return "\n".join(lines)
 
 
 def main(argv=None) -> str:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--work", type=Path, default=Path("/tmp/k1"))
-    ap.add_argument("--motions", nargs="+", default=["turn360", "walk"])
-    ap.add_argument("--body", default="procedural", choices=["procedural", "makehuman"])
-    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--work", type=Path, default=Path("/tmp/k2"))
+    ap.add_argument("--sequences", nargs="+", default=list(SEQUENCES), choices=list(SEQUENCES))
     ap.add_argument("--vertices", type=int, default=8000)
+    ap.add_argument("--mocap", type=Path, default=MOCAP)
     ap.add_argument("--markdown", type=Path, help="also write the tables to this file")
     args = ap.parse_args(argv)
-    texts = []
-    for motion in args.motions:
-        d = prepare(args.work, motion, args.body, args.frames, args.vertices)
-        texts.append(table(f"{motion}, {args.body} body, {args.frames} frames, {args.vertices} vertices", errors(d)))
-    text = "\n\n".join(texts)
+    texts, rows = [], {}
+    for name in args.sequences:
+        d, per_frame = prepare(args.work, name, args.vertices, args.mocap)
+        errs, head = errors(d)
+        n = len(errs["chain, true joints"])
+        text, rows[name] = table(f"{name}, {n} frames, {args.vertices} vertices", errs, head, per_frame)
+        texts.append(text)
+    text = summary(rows) + "\n\n" + "\n\n".join(texts)
     print(text)
     if args.markdown:
         args.markdown.write_text(text + "\n")

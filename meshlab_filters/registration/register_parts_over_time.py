@@ -742,7 +742,7 @@ def _register_chain(V, N, L, F, FR, skeletons, opts, parts, progress) -> Tempora
                         from_chain[k].add(part)
                 twist_conf[:, i] = fused.confidence
                 if any(part in u for u in from_chain):
-                    log.info("%s: twist from the chain in %d of %d frames", part,
+                    log.debug("%s: twist from the chain in %d of %d frames", part,
                              sum(part in u for u in from_chain), n_frames)
         virtual = np.asarray(s0.markers[part], float) if part in s0.markers else default_virtual_marker(s0, part)
         mid0 = (J[0, a_idx] + J[0, b_idx]) / 2.0
