@@ -141,7 +141,9 @@ class TemporalRegistrationOptions(Options):
         move it; the weight of the chain in the fusion. Default 15.
     twist_smoothness_degrees : float
         ``method="chain"``: standard deviation of the twist's change from one
-        frame to the next (degrees), the smoothing over time. Default 5.
+        frame to the next (degrees), the smoothing over time, which joins frames without a measurement
+        to their neighbours (it also pulls measured changes towards none, by about (1.5 / 10)^2 = 2 % per
+        step for a typical link). Default 10.
     max_twist_disagreement : float or None
         ``method="chain"``: degrees (> 0); a pairwise twist farther than this
         from the fused solution is dropped as an outlier (at most one per frame
@@ -186,7 +188,7 @@ coarse_relative_error_change=None))
     min_twist_conditioning: float = 0.25
     min_twist_fitness: float = 0.6
     twist_prior_degrees: float = 15.0
-    twist_smoothness_degrees: float = 5.0
+    twist_smoothness_degrees: float = 10.0
     max_twist_disagreement: float | None = 5.0
     hinge_noise: float | None = 0.15
     chain_only_parts: tuple = ("l_foot", "r_foot")

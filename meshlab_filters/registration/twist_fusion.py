@@ -187,7 +187,7 @@ def _solve(n, links, prior_w, smooth_w):
 
 
 def fuse_twists(n_frames: int, links: dict, *, prior_sigma: float, smoothness_sigma: float,
-                max_disagreement: float | None = None, max_rounds: int = 10) -> TwistFusion:
+                max_disagreement: float | None = None, max_rounds: int | None = None) -> TwistFusion:
     """Residual twist of every frame from pairwise twist measurements, the chain's prior and smoothness.
 
     Minimises, over the twists ``x_1 ... x_{n-1}`` (``x_0 = 0``)::
@@ -202,7 +202,9 @@ def fuse_twists(n_frames: int, links: dict, *, prior_sigma: float, smoothness_si
     their neighbours. After solving, the link that disagrees most with the
     solution by more than ``max_disagreement`` and by more than
     :data:`OUTLIER_SIGMAS` of its own standard errors (``1 / sqrt(w_nm)``) is
-    dropped (at most one per frame per round) and the system solved again.
+    dropped (with, in the same round, only links farther from it than the
+    longest link: an outlier drags its neighbours' links off too) and the
+    system solved again.
 
     Parameters
     ----------
@@ -213,8 +215,8 @@ def fuse_twists(n_frames: int, links: dict, *, prior_sigma: float, smoothness_si
         Radians, > 0.
     max_disagreement : float or None
         Radians (> 0); None keeps every link.
-    max_rounds : int
-        Rounds of outlier rejection.
+    max_rounds : int or None
+        Rounds of outlier rejection (None: up to ``n_frames``).
 
     Returns
     -------
@@ -242,19 +244,21 @@ def fuse_twists(n_frames: int, links: dict, *, prior_sigma: float, smoothness_si
     prior_w, smooth_w = 1.0 / prior_sigma ** 2, 1.0 / smoothness_sigma ** 2
     rejected = []
     x = _solve(n_frames, clean, prior_w, smooth_w)
-    for _ in range(max_rounds if max_disagreement is not None else 0):
+    rounds = (n_frames if max_rounds is None else int(max_rounds)) if max_disagreement is not None else 0
+    for _ in range(rounds):
         # a link is an outlier when it is both farther than max_disagreement and more than 3 of its own
         # standard errors from the solution (a noisy link, e.g. a slightly bent hinge, is not dropped for its noise)
         res = sorted(((abs(x[j] - x[i] - d) * np.sqrt(w), abs(x[j] - x[i] - d), (i, j))
                       for (i, j), (d, w) in clean.items()), reverse=True)
-        drop, used = [], set()
+        # the worst link, and others only far from it: an outlier pulls its neighbours' links off too
+        drop, reach = [], max((j - i for i, j in clean), default=1)
         for z, r, (i, j) in res:
             if z <= OUTLIER_SIGMAS:
                 break
-            if r <= max_disagreement or i in used or j in used:
+            if r <= max_disagreement or any(min(abs(i - a), abs(i - b), abs(j - a), abs(j - b)) <= reach
+                                            for a, b in drop):
                 continue
             drop.append((i, j))
-            used.update((i, j))
         if not drop:
             break
         for key in drop:
