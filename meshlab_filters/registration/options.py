@@ -162,6 +162,16 @@ class TemporalRegistrationOptions(Options):
         of swing, and a twist measured about that wrong axis made the feet
         worse than the chain on every benchmark sequence, synthetic and real
         (``docs/benchmarks/kinematic_rotations.md``).
+    max_axis_disparity_ratio : float or None
+        ``method="chain"``: the axis check. Every pairwise twist is also
+        registered by the free ICP (all six degrees of freedom) from the same
+        start; the twist is accepted only when its eq. 6.3 disparity is at most
+        this many times the free one's. Where the tracked bone is not the
+        part's axis (a swing error of the joints), the twist about it absorbs the
+        error: measured with true joints the twists beat the chain, with
+        tracked joints the lower legs lost up to 3° until this check (1.2, about
+        the median ratio of the well-tracked parts). None: no check (half the
+        ICP time).
 
     Examples
     --------
@@ -192,6 +202,7 @@ coarse_relative_error_change=None))
     max_twist_disagreement: float | None = 5.0
     hinge_noise: float | None = 0.15
     chain_only_parts: tuple = ("l_foot", "r_foot")
+    max_axis_disparity_ratio: float | None = 1.2
 
     @classmethod
     def from_keywords(cls, options=None, /, **overrides):
@@ -227,6 +238,8 @@ coarse_relative_error_change=None))
             set_(name, check_number(self, name, getattr(self, name), 0.0, 1.0))
         for name in ("twist_prior_degrees", "twist_smoothness_degrees"):
             set_(name, check_number(self, name, getattr(self, name), 0.0, include_low=False))
+        set_("max_axis_disparity_ratio", check_number(self, "max_axis_disparity_ratio", self.max_axis_disparity_ratio,
+                                                      1.0, allow_none=True))
         set_("chain_only_parts", check_names(self, "chain_only_parts", self.chain_only_parts, PART_NAMES))
         set_("hinge_noise", check_number(self, "hinge_noise", self.hinge_noise, 0.0, include_low=False,
                                          allow_none=True))

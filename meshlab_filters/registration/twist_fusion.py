@@ -265,6 +265,17 @@ def fuse_twists(n_frames: int, links: dict, *, prior_sigma: float, smoothness_si
             clean.pop(key)
         rejected += drop
         x = _solve(n_frames, clean, prior_w, smooth_w)
+    # the links' stated standard errors are the ICP's own (optimistic, and blind to a bias from a wrong bone
+    # axis): scale them by the a-posteriori variance of unit weight when the links disagree among themselves
+    # more than they say (redundancy: links beyond the n - 1 a chain of consecutive ones needs)
+    dof = len(clean) - (n_frames - 1)
+    scale = 1.0
+    if dof > 0:
+        s2 = sum(w * (x[j] - x[i] - d) ** 2 for (i, j), (d, w) in clean.items()) / dof
+        if s2 > 1.0:
+            scale = 1.0 / s2
+            clean = {k: (d, w * scale) for k, (d, w) in clean.items()}
+            x = _solve(n_frames, clean, prior_w, smooth_w)
     info = np.zeros(n_frames)
     for (i, j), (_, w) in clean.items():
         info[i] += w
