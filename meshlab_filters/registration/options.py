@@ -172,6 +172,15 @@ class TemporalRegistrationOptions(Options):
         tracked joints the lower legs lost up to 3° until this check (1.2, about
         the median ratio of the well-tracked parts). None: no check (half the
         ICP time).
+    twist_significance : float
+        ``method="chain"``: a fused twist correction is shrunk towards the
+        chain's value unless it is several of its posterior standard errors
+        (:func:`~meshlab_filters.registration.twist_fusion.fuse_twists`,
+        ``significance``): 2 keeps half of a 2-sigma correction. Default 2: the
+        ICP's twists are noisy to 1-2° per step, and where the chain is already
+        right (the MakeHuman hands) they made it worse; with this, procedural
+        dance gains 1.6° instead of 2.8° over the chain, MakeHuman walk is no
+        longer worse. 0: no shrinking.
 
     Examples
     --------
@@ -203,6 +212,7 @@ coarse_relative_error_change=None))
     hinge_noise: float | None = 0.15
     chain_only_parts: tuple = ("l_foot", "r_foot")
     max_axis_disparity_ratio: float | None = 1.2
+    twist_significance: float = 2.0
 
     @classmethod
     def from_keywords(cls, options=None, /, **overrides):
@@ -240,6 +250,7 @@ coarse_relative_error_change=None))
             set_(name, check_number(self, name, getattr(self, name), 0.0, include_low=False))
         set_("max_axis_disparity_ratio", check_number(self, "max_axis_disparity_ratio", self.max_axis_disparity_ratio,
                                                       1.0, allow_none=True))
+        set_("twist_significance", check_number(self, "twist_significance", self.twist_significance, 0.0))
         set_("chain_only_parts", check_names(self, "chain_only_parts", self.chain_only_parts, PART_NAMES))
         set_("hinge_noise", check_number(self, "hinge_noise", self.hinge_noise, 0.0, include_low=False,
                                          allow_none=True))

@@ -734,7 +734,7 @@ def _register_chain(V, N, L, F, FR, skeletons, opts, parts, progress) -> Tempora
                         else:
                             links[key] = (d, w)
                 fused = fuse_twists(n_frames, links, prior_sigma=prior, smoothness_sigma=smooth,
-                                    max_disagreement=max_dis)
+                                    max_disagreement=max_dis, significance=opts.twist_significance)
                 rejected += [(part, n, m) for n, m in fused.rejected]
                 for k in range(n_frames):
                     R[k, i] = _axis_rotation(axis[k], fused.twist[k]) @ Rc[k]

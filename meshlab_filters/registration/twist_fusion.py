@@ -186,8 +186,35 @@ def _solve(n, links, prior_w, smooth_w):
     return np.concatenate([[0.0], x])
 
 
+def _posterior_variance(n, links, prior_w, smooth_w) -> np.ndarray:
+    """Diagonal of the inverse of the normal matrix of :func:`_solve` (frame 0: 0); ``1 / A_nn`` beyond 1500 frames."""
+    m = n - 1
+    A = np.zeros((m, m)) if m <= 1500 else None
+    diag = np.full(m, prior_w)
+
+    def add(i, j, w):
+        for p, sp in ((i, -1.0), (j, 1.0)):
+            if p == 0:
+                continue
+            diag[p - 1] += w
+            if A is not None:
+                for q, sq in ((i, -1.0), (j, 1.0)):
+                    if q != 0 and q != p:
+                        A[p - 1, q - 1] += w * sp * sq
+
+    for k in range(n - 1):
+        add(k, k + 1, smooth_w)
+    for (i, j), (_, w) in links.items():
+        add(i, j, w)
+    if A is None:
+        return np.concatenate([[0.0], 1.0 / diag])
+    A[np.diag_indices(m)] = diag
+    return np.concatenate([[0.0], np.diag(np.linalg.inv(A))])
+
+
 def fuse_twists(n_frames: int, links: dict, *, prior_sigma: float, smoothness_sigma: float,
-                max_disagreement: float | None = None, max_rounds: int | None = None) -> TwistFusion:
+                max_disagreement: float | None = None, max_rounds: int | None = None,
+                significance: float = 0.0) -> TwistFusion:
     """Residual twist of every frame from pairwise twist measurements, the chain's prior and smoothness.
 
     Minimises, over the twists ``x_1 ... x_{n-1}`` (``x_0 = 0``)::
@@ -217,6 +244,12 @@ def fuse_twists(n_frames: int, links: dict, *, prior_sigma: float, smoothness_si
         Radians (> 0); None keeps every link.
     max_rounds : int or None
         Rounds of outlier rejection (None: up to ``n_frames``).
+    significance : float
+        ``k`` >= 0: each frame's twist is then shrunk towards the chain's,
+        ``x <- x * x^2 / (x^2 + k^2 var)`` with ``var`` its posterior variance (the
+        diagonal of the inverse normal matrix): a correction of ``k`` standard
+        errors keeps half its size, a smaller one little, a larger one nearly
+        all. 0 (default here): none.
 
     Returns
     -------
@@ -276,6 +309,21 @@ def fuse_twists(n_frames: int, links: dict, *, prior_sigma: float, smoothness_si
             scale = 1.0 / s2
             clean = {k: (d, w * scale) for k, (d, w) in clean.items()}
             x = _solve(n_frames, clean, prior_w, smooth_w)
+    if significance and n_frames > 1:
+        # a correction within ``significance`` posterior standard errors of the chain's value is mostly noise:
+        # shrink it towards the chain, x <- x * x^2 / (x^2 + (k sigma)^2)
+        # frames without a measurement of their own take the factor of their measured neighbours (interpolated),
+        # so that the twist stays continuous across a gap instead of dropping to the chain's in it
+        var = _posterior_variance(n_frames, clean, prior_w, smooth_w)
+        factor = x ** 2 / (x ** 2 + significance ** 2 * var + 1e-300)
+        measured = np.zeros(n_frames, bool)
+        for i, j in clean:
+            measured[i] = measured[j] = True
+        measured[0] = False
+        if measured.any():
+            k = np.flatnonzero(measured)
+            factor = np.interp(np.arange(n_frames), k, factor[k])
+        x = x * factor
     info = np.zeros(n_frames)
     for (i, j), (_, w) in clean.items():
         info[i] += w

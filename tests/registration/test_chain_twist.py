@@ -81,7 +81,9 @@ def test_a_known_twist_of_a_flat_hand_is_recovered(hand):
     err = [rotation_angle_degrees(reg.rotations[k]["l_hand"] @ truth[k].T) for k in range(N_FRAMES)]
     # the chain alone says identity: TWIST_STEP * 6 = 24 degrees off at the last frame
     assert rotation_angle_degrees(truth[-1]) == pytest.approx(TWIST_STEP * (N_FRAMES - 1), abs=1e-6)
-    assert max(err) < 1.5, np.round(err, 2)
+    # each link is trusted to 1.5 degrees at best (MIN_TWIST_SIGMA), and a correction is kept in proportion to
+    # its significance (twist_significance): within 2 degrees of the truth, against 24 for the chain alone
+    assert max(err) < 2.0, np.round(err, 2)
     assert not any("l_hand" in u for u in reg.twist_from_chain)
     # measured twist: high confidence; the hand's marker turns with it
     assert min(reg.confidence[k]["l_hand"] for k in range(N_FRAMES)) > 0.9
