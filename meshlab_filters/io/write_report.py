@@ -284,7 +284,11 @@ def summarise_rotations(run: RunData, gt: dict | None = None, *, threshold: floa
                       f"of {n} frames ({parts})")
     else:
         unmeasured = "every part measured in every frame" + (" with a skeleton" if out["no_skeleton"] else "")
-    unmeasured += _chain_outputs(run, out)
+    chain_text = _chain_outputs(run, out)
+    if chain_text and not out["unmeasured_part_frames"]:
+        # register --method chain: every part has a rotation; "measured" is for the twists, said next
+        unmeasured = "no gaps"
+    unmeasured += chain_text
     if out["no_skeleton"]:
         k = len(out["no_skeleton"])
         unmeasured += (f"; {k} frame{' has' if k == 1 else 's have'} no skeleton ({'it' if k == 1 else 'they'} failed): "
@@ -312,7 +316,8 @@ def summarise_rotations(run: RunData, gt: dict | None = None, *, threshold: floa
                                                 if over_w else "") + f"; {unmeasured}")
     else:
         total = (n - len(out["no_skeleton"])) * len(PART_NAMES)
-        out["headline"] = f"part rotations: {total - out['unmeasured_part_frames']} of {total} part-frames measured; {unmeasured}"
+        verb = "with a rotation" if chain_text else "measured"
+        out["headline"] = f"part rotations: {total - out['unmeasured_part_frames']} of {total} part-frames {verb}; {unmeasured}"
     return out
 
 

@@ -202,7 +202,7 @@ class TemporalRegistration:
     confidence: list = field(default_factory=list)
     twist_conditioning: dict = field(default_factory=dict)
 
-    def uncertain(self, frame: int, threshold: float = None) -> list[str]:
+    def uncertain(self, frame: int, threshold: float | None = None) -> list[str]:
         """Parts whose rotation confidence in ``frame`` is below ``threshold`` (default :data:`UNCERTAIN_BELOW`)."""
         th = UNCERTAIN_BELOW if threshold is None else threshold
         conf = self.confidence[frame] if frame < len(self.confidence) else {}
