@@ -22,6 +22,21 @@ matter less. Each part's rotation relative to frame 1 is then the rotation of
 the best rigid fit of its three frame-1 markers onto its three frame-``n``
 markers.
 
+That is ``method="thesis"``. The default, ``method="chain"`` (issue 17), starts
+from the kinematic chain of the tracked joints
+(:func:`~meshlab_filters.registration.kinematic_rotations.kinematic_rotations`:
+torso frames from the joint triads, each bone's swing, twist inherited down the
+chain) and uses ICP only for what the chain cannot see: each limb part's twist
+about its own bone (:func:`~meshlab_filters.registration.icp.register_twist`
+on every pair of the window, accepted where
+:func:`~meshlab_filters.registration.twist_fusion.twist_conditioning`, the fit and
+the axis check allow; the elbow's hinge plane where the arm is bent), fused
+with the chain's value over the window
+(:func:`~meshlab_filters.registration.twist_fusion.fuse_twists`), and the head's
+whole rotation (the method above on the head alone). Every part gets a rotation
+in every frame; ``twist_from_chain`` and ``confidence`` say where the twist is
+the chain's.
+
 This module works on arrays only and does not import pymeshlab;
 :func:`meshlab_filters.pipeline.register_folder.register_tracked_folder` reads
 and writes a tracked output folder.
@@ -33,6 +48,8 @@ References
    chapter 7.
 .. [2] P. J. Besl and N. D. McKay, "A method for registration of 3-D shapes",
    IEEE TPAMI 14(2), 1992.
+.. [3] Issue 17 (the chain first, ICP for the twists and the head);
+   :mod:`meshlab_filters.registration.twist_fusion` for the conditioning and the fusion.
 """
 from __future__ import annotations
 
@@ -626,10 +643,21 @@ def register_parts_over_time(vertices, normals, labels, skeletons, *, faces=None
     Returns
     -------
     TemporalRegistration
+        With ``method="chain"`` (default) a rotation for all 15 parts in every
+        frame (``parts`` / ``options.parts`` then only limit which parts ICP
+        measures), ``twist_from_chain`` and ``confidence``; with
+        ``method="thesis"`` the registered parts only, ``unmeasured`` where not.
+
+    Raises
+    ------
+    InvalidMeshError, InvalidSkeletonError, InvalidParameterError
+        Mismatched or malformed inputs; with ``method="chain"`` also joints the
+        chain cannot use (a torso whose side direction is parallel to its axis).
 
     References
     ----------
     .. [1] N. S. Lee, 2008, thesis section 6.3, eq. 6.4.
+    .. [2] Issue 17 (``method="chain"``).
     """
     opts = TemporalRegistrationOptions.from_keywords(options, **overrides)
     V, N, L, F, FR, parts = _prepare(vertices, normals, labels, skeletons, faces, feature_masks, opts, progress)
