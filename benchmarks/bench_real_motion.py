@@ -62,9 +62,9 @@ def sequence_dir(data: Path, seq, mocap: Path, vertices: int) -> Path:
     return d
 
 
-def evaluate(d: Path, *, predictor: str = "bezier") -> dict:
+def evaluate(d: Path, *, predictor: str = "bezier", **options) -> dict:
     frames = list(load_sequence(d))
-    rows = track_and_score(frames, init="gt", keep=True, predictor=predictor)
+    rows = track_and_score(frames, init="gt", keep=True, predictor=predictor, **options)
     orc = oracle_scores(frames)
     scale = json.loads((d / "gt" / "meta.json").read_text())["parameters"]["scale"]
     for fr, r in zip(frames, rows):
@@ -181,12 +181,18 @@ def main(argv=None) -> int:
                     help="folder of the CMU BVH clips (default: ../shared/mocap beside the checkout)")
     ap.add_argument("--vertices", type=int, default=30000)
     ap.add_argument("--predictor", default="bezier")
+    ap.add_argument("--option", action="append", default=[], metavar="NAME=JSON",
+                    help="a TrackingOptions field, e.g. recover_limbs=false (repeatable): the ablation of issue 18")
     ap.add_argument("--only", default=None, help="comma-separated sequence names (spin, wash, ...)")
     ap.add_argument("--pictures", default=None, metavar="PNG", help="write the worst frames picture here")
     ap.add_argument("--failure-picture", default=None, metavar="PNG",
                     help="write frames around the first failure (MPJPE > 10 %%) of the worst sequence here")
     ap.add_argument("--json", default=None, metavar="FILE", help="also write the per-frame numbers as JSON")
     args = ap.parse_args(argv)
+    options = {}
+    for o in args.option:
+        name, _, value = o.partition("=")
+        options[name] = json.loads(value)
     mocap = Path(args.mocap)
     if not mocap.is_dir():
         print(f"bench_real_motion: no mocap folder {mocap} (needs ../shared/mocap)", file=sys.stderr)
@@ -196,7 +202,7 @@ def main(argv=None) -> int:
     print(SUMMARY_HEADER, flush=True)
     for seq in seqs:
         d = sequence_dir(Path(args.data), seq, mocap, args.vertices)
-        res = evaluate(d, predictor=args.predictor)
+        res = evaluate(d, predictor=args.predictor, **options)
         results.append((seq, res))
         print(summary_row(seq, res), flush=True)
     for seq, res in results:
