@@ -278,3 +278,24 @@ def test_a_limb_fused_with_the_head_or_the_trunk_is_handled(touch_frame, partner
         # an arm and the trunk are joined at the shoulder: their contact is not a fusion of two subparts
         # (a limb lying on the trunk is taken in through bone_margin), so nothing is re-extracted
         assert not res.paths and np.array_equal(res.skeleton.joints, fr.skeleton.joints)
+
+
+def test_two_arms_fused_together_are_handled(touch_frame):
+    """Hands clasped (arm-arm): the touch frame's real hand-thigh contact, relabelled so that the two
+    touching subparts are the two arms (the issue asks for every pair of fused subparts; limb-leg is the
+    frame itself, limb-head and limb-torso the test above). Leg-leg contact is not a fusion by design:
+    the legs always meet at the crotch (see ``min_contact_edges``)."""
+    fr = touch_frame
+    labels = fr.labels.copy()
+    legs = [PART_IDS[p] for p in ("l_upper_leg", "l_lower_leg", "l_foot", "r_upper_leg", "r_lower_leg", "r_foot")]
+    # the thighs the hands rest on become the other arm's forearm, the right arm joins the left
+    labels[np.isin(labels, legs)] = PART_IDS["r_lower_arm"]
+    labels[np.isin(fr.labels, [PART_IDS[p] for p in ("r_upper_arm", "r_lower_arm", "r_hand")])] = PART_IDS["l_lower_arm"]
+    res = fused_limb_skeletons(fr.vertices, fr.faces, labels, fr.skeleton)
+    lo, hi = fr.vertices.min(0), fr.vertices.max(0)
+    margin = 0.05 * (hi - lo).max()
+    assert np.all(np.isfinite(res.skeleton.joints))
+    assert np.all(res.skeleton.joints >= lo - margin) and np.all(res.skeleton.joints <= hi + margin)
+    # a fusion of two limbs: both are considered (re-extracted or skipped with a reason), never dropped
+    for limb in ("l_arm", "r_arm"):
+        assert limb in res.paths or limb in res.skipped, (limb, res)
