@@ -185,6 +185,7 @@ def limb_hypotheses(vertices, skeleton: Skeleton, topology: MeshTopology, *, len
                     extremities: Extremities | None = None, band_distances: dict | None = None,
                     max_cost: float = 0.45, offset_weight: float = 0.5, max_offset: float = 0.45,
                     far_cost: float = 0.2, length_tolerance: float = 0.3, head_offset: float = 0.12,
+                    root_tolerance: float = 0.03,
                     path_slack: float = 0.2,
                     band_width: float = 0.02, max_band_radius: float = 0.09,
                     limbs=("l_arm", "r_arm", "l_leg", "r_leg")) -> dict[str, LimbHypothesis]:
@@ -223,6 +224,9 @@ def limb_hypotheses(vertices, skeleton: Skeleton, topology: MeshTopology, *, len
     far_cost : float
         Largest relative length mismatch with which a limb farther than ``max_offset`` from every
         tip takes a tip no other limb took (second round of the assignment).
+    root_tolerance : float
+        A tip is assigned only to a limb whose root is the nearest of the five roots (neck, shoulders,
+        hips) to it along the surface, to this fraction of the body height.
     head_offset : float
         The extremity nearest the skeleton's head top, when nearer than this fraction of the body
         height, is the head's (assigned first).
@@ -262,7 +266,10 @@ def limb_hypotheses(vertices, skeleton: Skeleton, topology: MeshTopology, *, len
     off = np.linalg.norm(v[ext.vertices][None, :, :] - tips_now[:, None, :], axis=2) / h
     cost = np.abs(g - chain_len[:, None]) / chain_len[:, None] + offset_weight * off
     big = 1e6
-    c = np.where(np.isfinite(cost) & (cost <= max_cost) & (off <= max_offset), cost, big)
+    # a tip belongs to the limb whose root is nearest along the surface: a hand hanging by the thigh is
+    # reached from the hip only over the shoulder, a foot from the shoulder only over the hip
+    nearest = g <= np.min(g, axis=0, keepdims=True) + root_tolerance * h
+    c = np.where(np.isfinite(cost) & (cost <= max_cost) & (off <= max_offset) & nearest, cost, big)
     # the head moves least and its top is an extremity in nearly every pose: the tip nearest its
     # predicted top is the head's, never a hand's (a hand on the chest has no tip to offer)
     hk = int(np.argmin(off[0]))
@@ -278,7 +285,7 @@ def limb_hypotheses(vertices, skeleton: Skeleton, topology: MeshTopology, *, len
     free_k = [k for k in range(len(ext.vertices)) if k not in {p[1] for p in pairs}]
     if free_r and free_k:
         rel = np.abs(g - chain_len[:, None]) / chain_len[:, None]
-        c2 = np.where(np.isfinite(rel) & (rel <= far_cost), rel, big)[np.ix_(free_r, free_k)]
+        c2 = np.where(np.isfinite(rel) & (rel <= far_cost) & nearest, rel, big)[np.ix_(free_r, free_k)]
         for r2, k2 in zip(*linear_sum_assignment(c2)):
             if c2[r2, k2] < big:
                 pairs.append((free_r[r2], free_k[k2]))
