@@ -9,8 +9,9 @@ replaced by a wrong one, and frames K+1..K+3 are tracked from it:
 * ``shift_20``: every joint moved by 20 % of the body height.
 
 The table gives the worst joint error (% of height) in each of the three frames, with the recovery
-mechanisms on (the defaults) and off (``recover_limbs``, ``reanchor_trunk``, ``correct_sides`` all
-False: the tracker before issue 18). Target: back under 10 % within 3 frames.
+mechanisms on (the defaults) and off (``recover_limbs``, ``reanchor_trunk``, ``correct_sides``,
+``keep_better_start`` all False: the tracker before issue 18). Target: back under 10 % within 3 frames.
+A second table gives the seconds per frame of the first K frames, on and off, in the same run.
 
 Usage::
 
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import copy
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +32,7 @@ from bench_segmentation import load_sequence
 from meshlab_filters.model.body_model import JOINT_INDEX
 from meshlab_filters.tracking.track_frame import SequenceTracker
 
-OFF = dict(recover_limbs=False, reanchor_trunk=False, correct_sides=False)
+OFF = dict(recover_limbs=False, reanchor_trunk=False, correct_sides=False, keep_better_start=False)
 
 
 def swap_arms(s):
@@ -69,16 +71,19 @@ def worst(skel, truth) -> float:
     return float(np.linalg.norm(skel.joints - truth.joints, axis=1).max() / truth.height())
 
 
-def run(frames, k: int, options: dict) -> dict:
+def run(frames, k: int, options: dict) -> tuple[dict, float]:
+    """The worst joint errors after each corruption, and the seconds per frame of the first ``k`` frames."""
     tr = SequenceTracker(**options)
+    t0 = time.perf_counter()
     for i, fr in enumerate(frames[:k]):
         tr.track(fr["v"], fr["f"], initial_skeleton=fr["s"] if i == 0 else None)
+    seconds = (time.perf_counter() - t0) / k
     out = {}
     for name, corrupt in CORRUPTIONS.items():
         t = copy.deepcopy(tr)
         t.history[-1] = corrupt(t.history[-1])
         out[name] = [worst(t.track(fr["v"], fr["f"]).skeleton, fr["s"]) for fr in frames[k:k + 3]]
-    return out
+    return out, seconds
 
 
 def main(argv=None) -> int:
@@ -88,6 +93,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma-separated sequence names")
     a = ap.parse_args(argv)
     only = set(filter(None, a.only.split(",")))
+    timing = []
     print("| sequence | body | corruption | worst joint % (frames K+1, K+2, K+3), recovery on | recovered "
           "within 3 frames | same, recovery off |")
     print("|---|---|---|---|---|---|")
@@ -100,11 +106,15 @@ def main(argv=None) -> int:
             print(f"skipping {d}: not made (run bench_real_motion.py --data {a.data} first)", file=sys.stderr)
             continue
         frames = list(load_sequence(d, limit=a.frame + 3))
-        on, off = run(frames, a.frame, {}), run(frames, a.frame, OFF)
+        (on, t_on), (off, t_off) = run(frames, a.frame, {}), run(frames, a.frame, OFF)
+        timing.append((name, body, t_on, t_off))
         for c in CORRUPTIONS:
             fmt = lambda xs: ", ".join(f"{100 * x:.1f}" for x in xs)
             print(f"| {name} | {body} | {c} | {fmt(on[c])} | {'yes' if on[c][-1] < 0.10 else 'no'} | {fmt(off[c])} |",
                   flush=True)
+    print("\n| sequence | body | s/frame, recovery on | s/frame, off | ratio |\n|---|---|---|---|---|")
+    for name, body, t_on, t_off in timing:
+        print(f"| {name} | {body} | {t_on:.2f} | {t_off:.2f} | {t_on / t_off:.2f} |")
     return 0
 
 
