@@ -7,13 +7,26 @@ files' vertices), ``meshes/``, ``areas.csv``, ``report.json``. Resumable: a
 second run skips finished frames. A frame that fails is recorded and tracking
 continues from its prediction; the exit status stays 0 (1 only when no frame
 could be tracked, 2 when the run cannot start).
+
+``--follow`` tracks a live capture: each new frame as soon as it is completely
+written, ``report.json`` and ``areas.csv`` kept current, until Ctrl-C or
+``--idle SECONDS`` without a new frame. ``--idle`` ends with status 0 (the
+capture is over; as a plain run, 1 when no frame could be tracked). Ctrl-C
+ends with status 130 (128 + SIGINT, what a shell reports for an interrupted
+command and what every other ``meshlab-filters`` command returns on Ctrl-C), so
+that a script ``track --follow && register`` does not go on as if the capture
+had ended by itself; the frame being tracked is finished first, every file is
+complete, and a later ``track`` resumes. A second Ctrl-C stops at once (files
+are still never half-written: every output is written atomically).
 """
 from __future__ import annotations
 
 import argparse
 import logging
-from meshlab_filters.cli.types import failures_summary, frames_summary, int_at_least, progress_wanted
-from meshlab_filters.io.run_folder import RunLayout
+import signal
+import threading
+
+from meshlab_filters.cli.types import failures_summary, frames_summary, int_at_least, number_in, progress_wanted
 
 log = logging.getLogger(__name__)
 
@@ -22,6 +35,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the options of ``meshlab-filters track``."""
     parser.add_argument("frames_dir", metavar="FRAMES_DIR", help="folder of frames (natural order of file name)")
     parser.add_argument("--out", required=True, help="output folder (never inside FRAMES_DIR)")
+    parser.add_argument("--follow", action="store_true",
+                        help="live capture: watch FRAMES_DIR and track each new frame once it is completely written "
+                             "(size and time unchanged for --settle seconds, and it parses); stop with Ctrl-C "
+                             "(status 130) or --idle; a later 'track' resumes the folder")
+    parser.add_argument("--idle", type=number_in(0.0), default=None, metavar="SECONDS",
+                        help="with --follow: stop (status 0) after this many seconds without a new frame "
+                             "(default: only Ctrl-C stops)")
+    parser.add_argument("--settle", type=number_in(0.0), default=0.2, metavar="SECONDS",
+                        help="with --follow: seconds a frame's size and modification time must stay unchanged "
+                             "before it is read (default: %(default)s)")
     add_tracking_arguments(parser)
 
 
@@ -60,10 +83,46 @@ def track_options(args: argparse.Namespace) -> dict:
 
 def run(args) -> int:
     """Run ``track``: 0 when the run went on to the end (failed frames are recorded in
-    report.json and listed here), 1 when no frame could be tracked."""
+    report.json and listed here), 1 when no frame could be tracked; with ``--follow``,
+    130 when Ctrl-C ended it."""
     from meshlab_filters.pipeline.track_folder import track_folder
 
+    if getattr(args, "follow", False):
+        return _run_follow(args, track_folder)
+    if getattr(args, "idle", None) is not None:
+        log.warning("--idle only applies with --follow; ignored")
     summary = track_folder(args.frames_dir, args.out, **track_options(args), progress=progress_wanted(args))
+    return _report(args, summary)
+
+
+def _run_follow(args, track_folder) -> int:
+    """``track --follow``: the first Ctrl-C asks the loop to stop after the current frame, a second one
+    interrupts at once (KeyboardInterrupt, status 130 as for any command)."""
+    stop = threading.Event()
+    previous = None
+
+    def on_sigint(signum, frame):
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+        log.warning("track --follow: stopping after the current frame (Ctrl-C again to stop at once)")
+
+    in_main = threading.current_thread() is threading.main_thread()
+    if in_main:
+        previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        summary = track_folder(args.frames_dir, args.out, **track_options(args), progress=False, follow=True,
+                               idle=args.idle, settle=args.settle, stop=stop)
+    finally:
+        if in_main:
+            signal.signal(signal.SIGINT, previous)
+    status = _report(args, summary)
+    return 130 if stop.is_set() else status
+
+
+def _report(args, summary) -> int:
+    from meshlab_filters.io.run_folder import RunLayout
+
     out = RunLayout(args.out)
     log.info("track: %s -> %s (skeletons/, labels/, meshes/, areas.csv)", frames_summary(summary, "tracked"), out.path)
     for stem, why in summary.failed.items():

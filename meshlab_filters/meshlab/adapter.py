@@ -471,12 +471,30 @@ def load_raw_arrays(path) -> tuple:
     broken frame needs. Raises :class:`InvalidMeshError` for a missing, empty
     or unreadable file.
     """
+    return load_frame(path)[1:]
+
+
+def load_frame(path) -> tuple:
+    """Read a mesh file once: ``(meshset, vertices, faces, vertex_colors or None)``.
+
+    ``meshset`` is what :func:`load_meshset` gives; the arrays are those of
+    :func:`load_raw_arrays` (unvalidated, NaN kept, file vertex order), taken
+    from that same load, so a caller that needs both reads the file once. For a
+    PLY file only its header is read again (a few hundred bytes), to see
+    whether pymeshlab dropped vertices with NaN/Inf coordinates; the vertex
+    block is re-read only then.
+
+    Raises
+    ------
+    InvalidMeshError
+        Missing, empty or unreadable file.
+    """
     ms = load_meshset(path)
     m = ms.current_mesh()
     v = m.vertex_matrix()
     f = m.face_matrix().astype(np.int64) if m.face_number() else np.zeros((0, 3), np.int64)
     c = m.vertex_color_matrix() if m.has_vertex_color() else None
-    if Path(path).suffix.lower() == ".ply":
+    if Path(path).suffix.lower() == ".ply" and (_ply_vertex_count(path) or 0) > len(v):
         # pymeshlab silently drops vertices with NaN/Inf coordinates when it reads a
         # PLY; put them back so that indices follow the file's vertex order
         file_v = _ply_vertex_positions(path)
@@ -490,7 +508,25 @@ def load_raw_arrays(path) -> tuple:
                     full[idx] = c
                     c = full
                 v = file_v
-    return v, f, c
+    return ms, v, f, c
+
+
+def _ply_vertex_count(path):
+    """The vertex count a PLY file's header declares (None when it cannot be read)."""
+    try:
+        with open(path, "rb") as fh:
+            for _ in range(200):
+                line = fh.readline()
+                if not line:
+                    return None
+                words = line.decode("ascii", "replace").split()
+                if words[:2] == ["element", "vertex"] and len(words) > 2:
+                    return int(words[2])
+                if words[:1] == ["end_header"]:
+                    return None
+    except (OSError, ValueError):
+        return None
+    return None
 
 
 _PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2", "ushort": "u2",

@@ -20,6 +20,8 @@ import hashlib
 import io
 import logging
 import multiprocessing as mp
+import os
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -27,15 +29,14 @@ from pathlib import Path
 import numpy as np
 
 from meshlab_filters.io.atomic import atomic_save_npy, atomic_write_text
-from meshlab_filters.io.run_folder import RunFolder, RunLayout, list_frames
+from meshlab_filters.io.run_folder import FRAME_EXTENSIONS, RunFolder, RunLayout, SequenceError, list_frames, natural_key
 from meshlab_filters.meshlab import adapter
 from meshlab_filters.model.body_model import PART_NAMES
 from meshlab_filters.model.mesh_data import MeshData
 from meshlab_filters.model.skeleton import Skeleton, read_skeleton, write_skeleton
-from meshlab_filters.pipeline.run_frames import RunSummary, run_frames
+from meshlab_filters.pipeline.run_frames import RunSummary, run_frames, unique_stems
 from meshlab_filters.preprocessing.check_frame import check_frame, check_sequence, check_skeleton_fits
-from meshlab_filters.segmentation.segment_by_skeleton import part_colors
-from meshlab_filters.tracking.track_frame import SequenceTracker, TrackingOptions
+from meshlab_filters.tracking.options import TrackingOptions
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +50,9 @@ _SEGMENTATION_DISPLAY_NAMES = frozenset({
 
 
 def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, options: TrackingOptions | None = None,
-                 force: bool = False, progress: bool | None = None, workers: int = 1, **overrides) -> RunSummary:
+                 force: bool = False, progress: bool | None = None, workers: int = 1, follow: bool = False,
+                 idle: float | None = None, settle: float = 0.2, poll: float = 0.05,
+                 stop: threading.Event | None = None, **overrides) -> RunSummary:
     """Track every frame of ``frames_dir`` and write the contract output folder ``out_dir``.
 
     Parameters
@@ -74,11 +77,28 @@ def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, options: Tr
     force : bool
         Redo frames already done.
     progress : bool or None
-        Progress over the frames (:func:`meshlab_filters.progress.progress_bar`).
+        Progress over the frames (:func:`meshlab_filters.progress.progress_bar`; not with ``follow``).
     workers : int
         With more than 1, loading, checking and the preset of the next frames
         run ahead on ``workers - 1`` processes while frames are tracked in
         order (the outputs are the same).
+    follow : bool
+        Live capture: watch ``frames_dir`` and track each new frame as soon as
+        it is completely written (see Notes), keeping ``report.json`` and
+        ``areas.csv`` current after every frame, until ``stop`` is set or
+        ``idle`` seconds pass without a new frame. The folder may be empty at
+        the start (it must exist).
+    idle : float, optional
+        With ``follow``: stop after this many seconds in which no file of the
+        folder appeared or changed (default: only ``stop`` ends the run).
+    settle : float
+        With ``follow``: seconds a frame's size and modification time must stay
+        unchanged before it is read.
+    poll : float
+        With ``follow``: seconds between two looks at the folder.
+    stop : threading.Event, optional
+        With ``follow``: set it (e.g. from a SIGINT handler) to end the run after
+        the frame being tracked; every file is complete and the folder resumes.
     **overrides
         Fields of :class:`TrackingOptions` (or, by name, of its ``segmentation`` and
         ``realignment``) replacing those of ``options``: ``track_folder(F, OUT, max_iterations=4)``.
@@ -94,10 +114,30 @@ def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, options: Tr
     skeleton read back from ``skeletons/<stem>.json`` to feed the predictor;
     the frame-1 reference is rebuilt from ``meshes/<first>.ply``. A frame that
     fails is recorded in ``report.json`` and tracking continues from its
-    prediction.
+    prediction. Each input frame is read from disk once per run (the frames
+    read to find the sequence's unit are kept until they are tracked).
+
+    With ``follow`` a file is read only once its size and modification time
+    have not changed for ``settle`` seconds, and it is tracked only if it then
+    parses as a mesh; otherwise it is tried again later (a truncated PLY does
+    not parse; the stability check is what guards formats without counts,
+    such as OBJ). A frame that stays unreadable is tracked (and recorded as
+    failed) once a later frame is ready, or when the run ends. Hidden files
+    (``.*``) and files whose extension is not a mesh format (``*.part``,
+    ``*.tmp``) are never read. Frames are expected in natural order of name; a
+    frame that appears after a later one was tracked is left for a later
+    ``track`` run (a warning says so). Following does not change the
+    parameters: a later ``track`` of the same folder resumes, and the outputs
+    are those of one ``track`` run over the same frames.
     """
     opts = TrackingOptions.from_keywords(options, **overrides)
-    frames = list_frames(frames_dir)
+    if follow:
+        given = Path(frames_dir)
+        if not given.is_dir():
+            raise SequenceError(f"{given}: not a folder of frames (--follow watches an existing folder)")
+        frames = []
+    else:
+        frames = list_frames(frames_dir)
     init = skeleton
     if init is not None and not isinstance(init, Skeleton):
         init = read_skeleton(init)
@@ -106,28 +146,177 @@ def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, options: Tr
               "preset": None if preset is None else str(preset), "preset_sha256": preset_sha,
               "skeleton": None if skeleton is None else (str(skeleton) if not isinstance(skeleton, Skeleton) else "given"),
               "init_sha256": None if init is None else hashlib.sha256(init.joints.tobytes()).hexdigest()[:16]}
+    from meshlab_filters.tracking.track_frame import SequenceTracker
+
     tracker = SequenceTracker(options=opts)
+    reader = _FrameReader()
 
     with RunFolder(out_dir, input_dir=frames_dir, command="track", parameters=params) as output:
         output.make_frame_dirs()
-        output.stage["warnings"] = check_sequence(frames)
-        reference_diagonal = _reference_diagonal(frames)
-        if init is not None:  # a skeleton in another unit or frame stops the run before any frame
-            _check_initial_skeleton(init, frames, params["skeleton"] or "the given skeleton")
-        run = _TrackingRun(frames, output, tracker, init=init, preset=parsed, color=opts.color, force=force,
-                           workers=workers, reference_diagonal=reference_diagonal)
+        run = _TrackingRun([], output, tracker, init=init, preset=parsed, color=opts.color, force=force,
+                           workers=workers, reader=reader, skeleton_name=params["skeleton"] or "the given skeleton")
         try:
-            summary = run_frames(frames, output, run.process, outputs=RunLayout.frame_outputs, force=force,
-                                 desc="track", progress=progress)
+            if follow:
+                summary = _follow(Path(frames_dir).absolute(), output, run, idle=idle, settle=settle,
+                                  poll=poll, stop=stop)
+            else:
+                output.stage["warnings"] = check_sequence(frames)
+                run.add_frames(frames)
+                run.start()
+                summary = run_frames(frames, output, run.process, outputs=RunLayout.frame_outputs, force=force,
+                                     desc="track", progress=progress)
         finally:
             run.close()
-        rows = []
-        for stem in run.stems:
-            e = output.frame_entry(stem)
-            if e and e.get("status") == "done" and "area_ratios" in e:
-                rows.append((stem, float(e["total_area"]), e["area_ratios"]))
-        atomic_write_text(output.areas_csv, areas_csv_text(rows))
+            _write_areas(output, run.stems)
     return summary
+
+
+def _write_areas(output: RunFolder, stems) -> None:
+    """``areas.csv`` of the frames done so far (atomically)."""
+    rows = []
+    for stem in stems:
+        e = output.frame_entry(stem)
+        if e and e.get("status") == "done" and "area_ratios" in e:
+            rows.append((stem, float(e["total_area"]), e["area_ratios"]))
+    atomic_write_text(output.areas_csv, areas_csv_text(rows))
+
+
+def _frame_files(folder: Path) -> list[Path]:
+    """The mesh files of ``folder`` now (hidden files and other extensions left out), in natural order."""
+    out = []
+    try:
+        entries = list(os.scandir(folder))
+    except FileNotFoundError:
+        return out
+    for e in entries:
+        if e.name.startswith(".") or os.path.splitext(e.name)[1].lower() not in FRAME_EXTENSIONS:
+            continue
+        try:
+            if e.is_file():
+                out.append(folder / e.name)
+        except OSError:
+            continue
+    return sorted(out, key=lambda p: natural_key(p.name))
+
+
+def _follow(folder: Path, output: RunFolder, run: "_TrackingRun", *, idle, settle, poll,
+            stop) -> RunSummary:
+    """The ``follow`` loop of :func:`track_folder`: track frames as they are completely written."""
+    summary = RunSummary()
+    t_start = time.perf_counter()
+    stop = stop or threading.Event()
+    seen: dict[Path, tuple] = {}           # file -> ((size, mtime_ns), monotonic time that signature was first seen)
+    broken: dict[Path, float] = {}         # stable files that did not parse -> when that was first found
+    handled: set[Path] = set()             # files given to the tracker (or refused) in this run
+    stems: dict[str, Path] = {}
+    last_key = None                        # natural key of the last frame handled
+    warned: set[Path] = set()
+    last_activity = time.monotonic()
+    log.info("track --follow: watching %s (stop with Ctrl-C%s)", folder,
+             f" or after {idle:g} s without a new frame" if idle else "")
+
+    def handle(frame: Path) -> None:
+        nonlocal last_key
+        handled.add(frame)
+        broken.pop(frame, None)
+        last_key = natural_key(frame.name)
+        if frame.stem in stems:
+            _, dup = unique_stems([stems[frame.stem], frame])
+            why = dup[frame.name]
+            log.error("%s: %s", frame.name, why)
+            summary.failed[frame.name] = why
+            output.record(frame.name, "failed", file=frame.name, error=why)
+            return
+        stems[frame.stem] = frame
+        run.add_frames([frame])
+        s = run_frames([frame], output, run.process, outputs=RunLayout.frame_outputs, force=run.force,
+                       desc="track", progress=False)
+        summary.done += s.done
+        summary.skipped += s.skipped
+        summary.failed.update(s.failed)
+        _write_areas(output, run.stems)
+        if s.done:
+            log.info("track --follow: %s tracked (%d so far)", frame.name, len(summary.done))
+
+    while not stop.is_set():
+        now = time.monotonic()
+        files = [f for f in _frame_files(folder) if f not in handled]
+        present = set(files)
+        for f in [f for f in seen if f not in present]:
+            del seen[f]
+        for n, f in enumerate(files):
+            if last_key is not None and natural_key(f.name) <= last_key:
+                if f not in warned:
+                    warned.add(f)
+                    log.warning("%s arrived after a later frame was tracked: not tracked by this run "
+                                "(a later 'track' of the folder takes it)", f.name)
+                continue
+            try:
+                st = f.stat()
+            except OSError:
+                break                      # removed or renamed meanwhile
+            sig = (st.st_size, st.st_mtime_ns)
+            old = seen.get(f)
+            if old is None or old[0] != sig:
+                seen[f] = (sig, now)
+                last_activity = now
+                break                      # not settled: later frames wait for it (natural order)
+            if now - old[1] < settle:
+                break
+            if not run.reader.try_read(f):
+                since = broken.setdefault(f, now)
+                seen[f] = (sig, now)       # parse again after another settling interval
+                later = files[n + 1] if n + 1 < len(files) else None
+                if (later is not None and now - since >= max(1.0, 5 * settle)
+                        and _is_ready(later, seen, now, settle, run.reader)):
+                    handle(f)              # it stays unreadable while a later frame is complete: recorded as failed
+                    continue
+                break
+            if not run.started:
+                _start_when_ready(run, files[n:], seen, now, settle)
+            handle(f)
+            last_activity = time.monotonic()
+            if stop.is_set():
+                break
+        if stop.is_set():
+            break
+        if idle is not None and time.monotonic() - last_activity >= idle:
+            for f in sorted(broken, key=lambda p: natural_key(p.name)):  # what a plain 'track' would record
+                if f not in handled:
+                    handle(f)
+            log.info("track --follow: no new frame for %g s; stopping", idle)
+            break
+        stop.wait(poll)
+    if stop.is_set():
+        log.info("track --follow: stopped; %d frames tracked, a later 'track' of the folder resumes",
+                 len(summary.done))
+    output.stage["warnings"] = check_sequence(run.frames)
+    output.save_report()
+    summary.seconds = time.perf_counter() - t_start
+    return summary
+
+
+def _is_ready(f: Path, seen: dict, now: float, settle: float, reader: "_FrameReader") -> bool:
+    """Whether ``f`` has settled and parses (it is then kept by ``reader``)."""
+    old = seen.get(f)
+    try:
+        st = f.stat()
+    except OSError:
+        return False
+    if old is None or old[0] != (st.st_size, st.st_mtime_ns) or now - old[1] < settle:
+        return False
+    return reader.try_read(f)
+
+
+def _start_when_ready(run: "_TrackingRun", files, seen, now, settle) -> None:
+    """Start ``run`` before its first frame ``files[0]`` (read already): the sequence's unit from it and
+    the frames after it that are complete now (up to 5 in all)."""
+    ready = [files[0]]
+    for g in files[1:5]:
+        if not _is_ready(g, seen, now, settle, run.reader):
+            break
+        ready.append(g)
+    run.start(ready)
 
 
 def _tracking_preset(preset):
@@ -143,27 +332,82 @@ def _tracking_preset(preset):
     return parsed, hashlib.sha256(preset_to_text(parsed).encode()).hexdigest()[:16]
 
 
-def _check_initial_skeleton(init: Skeleton, frames, name: str) -> None:
+def _check_initial_skeleton(init: Skeleton, frames, name: str, reader: "_FrameReader") -> None:
     """Check the given first-frame skeleton against the first readable frame (unit, position)."""
     for f in frames:
         try:
-            v0 = adapter.load_raw_arrays(f)[0]
+            v0 = reader.read(f)[1]
         except Exception:
             continue
         check_skeleton_fits(init, v0[np.isfinite(v0).all(axis=1)], name=name)
         break
 
 
+class _FrameReader:
+    """Reads each input frame from disk once per run.
+
+    A frame read before its turn (to find the sequence's unit, to check the
+    initial skeleton, to see that a followed file is complete) is kept until
+    :meth:`take` hands it to :func:`prepare_frame`. A read that fails is kept
+    too (the same error is raised again) unless it was a :meth:`try_read`.
+    """
+
+    def __init__(self):
+        self._kept: dict[Path, object] = {}
+
+    def __contains__(self, frame) -> bool:
+        return Path(frame) in self._kept
+
+    def read(self, frame):
+        """``adapter.load_frame(frame)``, read now or kept from an earlier read (and still kept)."""
+        key = Path(frame)
+        if key not in self._kept:
+            try:
+                self._kept[key] = adapter.load_frame(frame)
+            except Exception as exc:
+                self._kept[key] = exc
+        got = self._kept[key]
+        if isinstance(got, Exception):
+            raise got
+        return got
+
+    def try_read(self, frame) -> bool:
+        """Read ``frame`` if it parses (kept); False, and nothing kept, when it does not (yet)."""
+        key = Path(frame)
+        if key in self._kept and not isinstance(self._kept[key], Exception):
+            return True
+        try:
+            self._kept[key] = adapter.load_frame(frame)
+        except Exception as exc:
+            self._kept.pop(key, None)
+            log.debug("%s does not parse yet: %s", key.name, exc)
+            return False
+        return True
+
+    def discard(self, frame) -> None:
+        """Forget the kept read of ``frame`` (a frame done by an earlier run)."""
+        self._kept.pop(Path(frame), None)
+
+    def take(self, frame):
+        """The kept read of ``frame`` (removed from the cache), or None when it was not read yet."""
+        got = self._kept.pop(Path(frame), None)
+        if isinstance(got, Exception):
+            raise got
+        return got
+
+
 class _TrackingRun:
     """The state of one :func:`track_folder` run: the tracker's history, the read-ahead pool.
 
     :meth:`process` is the per-frame function given to
-    :func:`~meshlab_filters.pipeline.run_frames.run_frames`.
+    :func:`~meshlab_filters.pipeline.run_frames.run_frames`; frames are added
+    with :meth:`add_frames` (all at once, or one by one as they arrive) and
+    :meth:`start` is called before the first is processed.
     """
 
-    def __init__(self, frames, output: RunFolder, tracker: SequenceTracker, *, init, preset, color: bool, force: bool,
-                 workers: int, reference_diagonal):
-        self.frames = frames
+    def __init__(self, frames, output: RunFolder, tracker, *, init, preset, color: bool, force: bool,
+                 workers: int, reader: _FrameReader, skeleton_name: str = "the given skeleton"):
+        self.frames: list[Path] = []
         self.output = output
         self.tracker = tracker
         self.init = init
@@ -171,9 +415,12 @@ class _TrackingRun:
         self.color = color
         self.force = force
         self.workers = workers
-        self.reference_diagonal = reference_diagonal
-        self.stems = [f.stem for f in frames]
-        self.position = {s: i for i, s in enumerate(self.stems)}
+        self.reader = reader
+        self.skeleton_name = skeleton_name
+        self.reference_diagonal = None
+        self.started = False
+        self.stems: list[str] = []
+        self.position: dict[str, int] = {}
         #: frame index -> its final skeleton (or, for a failed frame, its prediction)
         self.known: dict[int, Skeleton] = {}
         # area ratios (part order, rounded as in report.json) of the tracked frames: the confidence's history
@@ -184,6 +431,24 @@ class _TrackingRun:
         self.pending: dict = {}
         if workers > 1:
             self.pool = ProcessPoolExecutor(max_workers=max(1, workers - 1), mp_context=mp.get_context("spawn"))
+        self.add_frames(frames)
+
+    def add_frames(self, frames) -> None:
+        for f in frames:
+            f = Path(f)
+            if f.stem not in self.position:
+                self.position[f.stem] = len(self.frames)
+            self.frames.append(f)
+            self.stems.append(f.stem)
+
+    def start(self, frames=None) -> None:
+        """Find the sequence's unit (the frames read for it are kept for their turn) and check the
+        initial skeleton against it, before any frame is tracked."""
+        frames = self.frames if frames is None else frames
+        self.reference_diagonal = _reference_diagonal(frames, self.reader)
+        if self.init is not None:  # a skeleton in another unit or frame stops the run before any frame
+            _check_initial_skeleton(self.init, frames, self.skeleton_name, self.reader)
+        self.started = True
 
     def close(self) -> None:
         if self.pool is not None:
@@ -205,9 +470,12 @@ class _TrackingRun:
                     m = adapter.load_mesh(output.mesh_path(stem))
                     tracker.set_reference(m.vertices, m.faces, sk)
                 if tracker.color_model is not None:
-                    frame_data = adapter.load_mesh(self.frames[k])
+                    loaded = self.reader.take(self.frames[k]) or adapter.load_frame(self.frames[k])
+                    frame_data = adapter.current_data(loaded[0])
                     if frame_data.vertex_colors is not None:
                         tracker.color_model.update(frame_data.vertex_colors, np.load(output.labels_path(stem)))
+                else:
+                    self.reader.discard(self.frames[k])
                 self.known[k] = sk
                 e = output.frame_entry(stem) or {}
                 if "area_ratios" in e:
@@ -216,11 +484,13 @@ class _TrackingRun:
         tracker.area_history = [self.known_areas[k] for k in sorted(self.known_areas) if k < i]
 
     def prefetch(self, i: int) -> None:
-        """Submit the preparation of frame ``i`` and the next ones still to do to the pool."""
+        """Submit the preparation of frame ``i`` and the next ones still to do to the pool
+        (not those already read here: they are prepared from that read)."""
         if self.pool is None:
             return
         for k in range(i, min(len(self.frames), i + self.workers + 1)):
-            if k not in self.pending and (k == i or self.force or not self._is_done(self.stems[k])):
+            if (k not in self.pending and self.frames[k] not in self.reader
+                    and (k == i or self.force or not self._is_done(self.stems[k]))):
                 self.pending[k] = self.pool.submit(prepare_frame, self.frames[k], self.preset, self.reference_diagonal)
 
     def process(self, frame: Path, stem: str) -> dict:
@@ -235,7 +505,8 @@ class _TrackingRun:
             if fut is not None:
                 raw_v, check, data, (t_load, t_preset) = fut.result()
             else:
-                raw_v, check, data, (t_load, t_preset) = prepare_frame(frame, self.preset, self.reference_diagonal)
+                raw_v, check, data, (t_load, t_preset) = prepare_frame(frame, self.preset, self.reference_diagonal,
+                                                                       loaded=self.reader.take(frame))
         except Exception:
             if tracker.history:
                 self.known[i] = tracker.predict()
@@ -261,6 +532,8 @@ class _TrackingRun:
         self.known[i] = result.skeleton
         self.known_areas[i] = np.array([round(float(x), 6) for x in tracker.area_history[-1]])
         t3 = time.perf_counter()
+        from meshlab_filters.segmentation.segment_by_skeleton import part_colors
+
         seg = result.segmentation
         labels_in = labels_on_input_vertices(input_vertices, data.vertices, seg.labels)
         conf = result.confidence.to_dict() if result.confidence is not None else None
@@ -291,9 +564,18 @@ class _TrackingRun:
                             "track": round(t3 - t2, 4), "save": round(t4 - t3, 4)}}
 
 
-def prepare_frame(frame, preset, reference_diagonal):
+def prepare_frame(frame, preset, reference_diagonal, *, loaded=None):
     """Load, check (and repair) one frame and run the preset on it: the per-frame work
     that does not depend on any other frame.
+
+    Parameters
+    ----------
+    frame : path
+    preset : Preset or None
+    reference_diagonal : float or None
+        The sequence's unit (:func:`~meshlab_filters.preprocessing.check_frame.check_frame`).
+    loaded : tuple, optional
+        ``adapter.load_frame(frame)`` when the file was read already (it is not read again).
 
     Returns
     -------
@@ -306,9 +588,10 @@ def prepare_frame(frame, preset, reference_diagonal):
         Seconds for loading + checking, and for the preset.
     """
     t0 = time.perf_counter()
-    raw_v, raw_f, raw_c = adapter.load_raw_arrays(frame)
+    ms, raw_v, raw_f, raw_c = adapter.load_frame(frame) if loaded is None else loaded
     check = check_frame(raw_v, raw_f, vertex_colors=raw_c, name=Path(frame).name, reference_diagonal=reference_diagonal)
-    ms = _meshset_from_data(check.data) if check.repairs else adapter.load_meshset(frame)
+    if check.repairs:
+        ms = _meshset_from_data(check.data)
     t1 = time.perf_counter()
     if preset is not None:
         from meshlab_filters.meshlab.mlx import run_preset
@@ -318,14 +601,17 @@ def prepare_frame(frame, preset, reference_diagonal):
     return raw_v, check, data, (t1 - t0, time.perf_counter() - t1)
 
 
-def _reference_diagonal(frames, k: int = 5):
-    """Median bounding-box diagonal of the first ``k`` readable frames (the sequence's unit)."""
+def _reference_diagonal(frames, reader: _FrameReader | None = None, k: int = 5):
+    """Median bounding-box diagonal of the first ``k`` readable frames (the sequence's unit).
+
+    The frames are read through ``reader`` (kept there for their turn)."""
+    reader = reader or _FrameReader()
     diags = []
     for f in frames:
         if len(diags) >= k:
             break
         try:
-            v = adapter.load_raw_arrays(f)[0]
+            v = reader.read(f)[1]
         except Exception:
             continue
         v = v[np.isfinite(v).all(axis=1)]
