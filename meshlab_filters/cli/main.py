@@ -59,7 +59,14 @@ class _VersionAction(argparse.Action):
         parser.exit()
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The command line's parser, every subcommand with its options.
+
+    With ``only`` (a subcommand's name) only that subcommand's module is
+    imported and given its options; the others are listed with their help but
+    take no options (what ``main`` needs for one command: ``track --help``
+    does not import what ``synth`` or ``register`` need).
+    """
     parser = argparse.ArgumentParser(
         prog="meshlab-filters",
         description="Structure and motion from Time-Varying Meshes: segmentation into 15 body parts, markerless "
@@ -74,6 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
 
     for name, module, help_text in COMMANDS:
+        if only is not None and name != only:
+            sub.add_parser(name, help=help_text)
+            continue
         try:
             mod = importlib.import_module(module)
         except ImportError as exc:  # a broken module is a bug, not a missing subcommand
@@ -104,13 +114,20 @@ def main(argv=None) -> int:
         return 141
 
 
+def _command_in(argv) -> str | None:
+    """The subcommand ``argv`` names (the first word not an option: the main options take no value), or None."""
+    names = {name for name, _, _ in COMMANDS}
+    word = next((a for a in argv if not a.startswith("-")), None)
+    return word if word in names else None
+
+
 def _main(argv=None) -> int:
     from meshlab_filters.errors import MeshlabFiltersError
 
     argv = sys.argv[1:] if argv is None else list(argv)
     verbose = "-v" in argv or "--verbose" in argv
     logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, format="%(levelname)s: %(message)s")
-    parser = build_parser()
+    parser = build_parser(only=_command_in(argv))
     if not argv:
         parser.print_help()
         return 2

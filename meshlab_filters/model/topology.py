@@ -25,11 +25,14 @@ References
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from meshlab_filters.model.validation import validate_mesh
+
+if TYPE_CHECKING:  # imported where used: frame checks import this module and must start fast
+    import scipy.sparse as sp
 
 __all__ = ["MeshTopology", "TopologyCache", "mesh_topology", "unique_edge_keys", "unique_edges", "stable_argsort"]
 
@@ -288,6 +291,8 @@ def mesh_topology(vertices, faces) -> MeshTopology:
     cols = np.r_[e[:, 1], e[:, 0]]
     order = stable_argsort(rows)
     indptr = np.searchsorted(rows[order], np.arange(n + 1))
+    import scipy.sparse as sp  # here, not at the top: frame checks import this module and must start fast
+
     adj = sp.csr_matrix((np.ones(len(rows), np.float32), cols[order], indptr), shape=(n, n))
     fo = stable_argsort(f.ravel())
     inc = sp.csr_matrix((np.ones(3 * m, np.float32), fo // 3, np.searchsorted(f.ravel()[fo], np.arange(n + 1))),

@@ -19,11 +19,9 @@ import csv
 import hashlib
 import io
 import logging
-import multiprocessing as mp
 import os
 import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -212,6 +210,7 @@ def _follow(folder: Path, output: RunFolder, run: "_TrackingRun", *, idle, settl
     last_key = None                        # natural key of the last frame handled
     warned: set[Path] = set()
     last_activity = time.monotonic()
+    _warm_up(automatic_start=run.init is None)
     log.info("track --follow: watching %s (stop with Ctrl-C%s)", folder,
              f" or after {idle:g} s without a new frame" if idle else "")
 
@@ -294,6 +293,19 @@ def _follow(folder: Path, output: RunFolder, run: "_TrackingRun", *, idle, settl
     output.save_report()
     summary.seconds = time.perf_counter() - t_start
     return summary
+
+
+def _warm_up(*, automatic_start: bool) -> None:
+    """Import what reading and tracking the first frame needs (pymeshlab and its custom filters, the
+    segmentation, the automatic initialisation) before the first frame arrives, so that a followed
+    capture does not pay them on its first frame."""
+    t0 = time.perf_counter()
+    adapter.pymeshlab.MeshSet  # noqa: B018 (the import is the point)
+    import meshlab_filters.segmentation.segment_by_skeleton  # noqa: F401
+
+    if automatic_start:
+        import meshlab_filters.skeleton.initialise_from_geodesic_bands  # noqa: F401
+    log.debug("track --follow: imports done in %.2f s", time.perf_counter() - t0)
 
 
 def _is_ready(f: Path, seen: dict, now: float, settle: float, reader: "_FrameReader") -> bool:
@@ -430,6 +442,9 @@ class _TrackingRun:
         self.pool = None
         self.pending: dict = {}
         if workers > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
             self.pool = ProcessPoolExecutor(max_workers=max(1, workers - 1), mp_context=mp.get_context("spawn"))
         self.add_frames(frames)
 

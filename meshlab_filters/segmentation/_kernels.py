@@ -47,8 +47,6 @@ References
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from meshlab_filters.model.topology import TopologyCache, stable_argsort, unique_edge_keys  # noqa: F401 (re-exported)
 
@@ -325,6 +323,9 @@ def _graph_components(n: int, rows: np.ndarray, cols: np.ndarray) -> tuple[int, 
     """Connected components of the undirected graph with edges ``rows[i] - cols[i]`` (rows ascending)."""
     indptr = np.zeros(n + 1, dtype=np.int64 if len(rows) >= 2 ** 31 else np.int32)
     np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
+    import scipy.sparse as sp  # here, not at the top: frame checks use this module and must start fast
+    from scipy.sparse.csgraph import connected_components
+
     g = sp.csr_matrix((np.ones(len(rows), np.float64), cols.astype(indptr.dtype, copy=False), indptr), shape=(n, n))
     return connected_components(g, directed=False)
 

@@ -8,6 +8,18 @@ import pytest
 
 from meshlab_filters.meshlab import adapter
 from meshlab_filters.pipeline.track_folder import track_folder
+from tests.pipeline import _capture
+from tests.pipeline._capture import run_outputs
+
+
+@pytest.fixture(scope="module")
+def small_capture(tmp_path_factory):
+    return _capture.small_capture(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def plain_track(small_capture, tmp_path_factory):
+    return _capture.plain_track(small_capture, tmp_path_factory)
 
 
 @pytest.fixture
@@ -46,8 +58,7 @@ def test_a_fresh_run_reads_each_frame_once(small_capture, plain_track, tmp_path,
     others = {p.relative_to(out.resolve()).as_posix(): n for p, n in loads.items() if p not in frames}
     assert others == {"meshes/frame_0001.ply": 1}
     # and reading once changes nothing
-    from tests.pipeline.conftest import run_outputs
-
+    
     assert run_outputs(out) == run_outputs(plain_track)
 
 

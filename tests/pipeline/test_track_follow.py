@@ -16,9 +16,20 @@ import pytest
 
 from meshlab_filters.meshlab import adapter
 from meshlab_filters.pipeline.track_folder import track_folder
-from tests.pipeline.conftest import run_outputs
+from tests.pipeline import _capture
+from tests.pipeline._capture import run_outputs
 
 FPS = 10
+
+
+@pytest.fixture(scope="module")
+def small_capture(tmp_path_factory):
+    return _capture.small_capture(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def plain_track(small_capture, tmp_path_factory):
+    return _capture.plain_track(small_capture, tmp_path_factory)
 
 
 def _write_frames(frames, dst: Path, *, chunks: int = 4, long_pause: dict | None = None, via_part=(),
