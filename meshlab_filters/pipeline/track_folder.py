@@ -237,12 +237,28 @@ def _follow(folder: Path, output: RunFolder, run: "_TrackingRun", *, idle, settl
         if s.done:
             log.info("track --follow: %s tracked (%d so far)", frame.name, len(summary.done))
 
+    def settled(f: Path) -> bool:
+        """Whether ``f``'s size and modification time are those it had ``settle`` seconds ago (or more)."""
+        nonlocal last_activity
+        try:
+            st = f.stat()
+        except OSError:
+            return False                   # removed or renamed meanwhile
+        sig, t = (st.st_size, st.st_mtime_ns), time.monotonic()
+        old = seen.get(f)
+        if old is None or old[0] != sig:
+            seen[f] = (sig, t)
+            last_activity = t
+            return False
+        return t - old[1] >= settle
+
     while not stop.is_set():
-        now = time.monotonic()
         files = [f for f in _frame_files(folder) if f not in handled]
         present = set(files)
         for f in [f for f in seen if f not in present]:
             del seen[f]
+        for f in files:                    # every file's signature now: the settling of the next frames
+            settled(f)                     # runs while the current one is tracked
         for n, f in enumerate(files):
             if last_key is not None and natural_key(f.name) <= last_key:
                 if f not in warned:
@@ -250,29 +266,20 @@ def _follow(folder: Path, output: RunFolder, run: "_TrackingRun", *, idle, settl
                     log.warning("%s arrived after a later frame was tracked: not tracked by this run "
                                 "(a later 'track' of the folder takes it)", f.name)
                 continue
-            try:
-                st = f.stat()
-            except OSError:
-                break                      # removed or renamed meanwhile
-            sig = (st.st_size, st.st_mtime_ns)
-            old = seen.get(f)
-            if old is None or old[0] != sig:
-                seen[f] = (sig, now)
-                last_activity = now
-                break                      # not settled: later frames wait for it (natural order)
-            if now - old[1] < settle:
-                break
+            if not settled(f):
+                break                      # not complete yet: later frames wait for it (natural order)
             if not run.reader.try_read(f):
+                now = time.monotonic()
                 since = broken.setdefault(f, now)
-                seen[f] = (sig, now)       # parse again after another settling interval
+                seen[f] = (seen[f][0], now)  # parse again after another settling interval
                 later = files[n + 1] if n + 1 < len(files) else None
-                if (later is not None and now - since >= max(1.0, 5 * settle)
-                        and _is_ready(later, seen, now, settle, run.reader)):
+                if (later is not None and now - since >= max(1.0, 5 * settle) and settled(later)
+                        and run.reader.try_read(later)):
                     handle(f)              # it stays unreadable while a later frame is complete: recorded as failed
                     continue
                 break
             if not run.started:
-                _start_when_ready(run, files[n:], seen, now, settle)
+                _start_when_ready(run, files[n:], settled)
             handle(f)
             last_activity = time.monotonic()
             if stop.is_set():
@@ -308,24 +315,12 @@ def _warm_up(*, automatic_start: bool) -> None:
     log.debug("track --follow: imports done in %.2f s", time.perf_counter() - t0)
 
 
-def _is_ready(f: Path, seen: dict, now: float, settle: float, reader: "_FrameReader") -> bool:
-    """Whether ``f`` has settled and parses (it is then kept by ``reader``)."""
-    old = seen.get(f)
-    try:
-        st = f.stat()
-    except OSError:
-        return False
-    if old is None or old[0] != (st.st_size, st.st_mtime_ns) or now - old[1] < settle:
-        return False
-    return reader.try_read(f)
-
-
-def _start_when_ready(run: "_TrackingRun", files, seen, now, settle) -> None:
+def _start_when_ready(run: "_TrackingRun", files, settled) -> None:
     """Start ``run`` before its first frame ``files[0]`` (read already): the sequence's unit from it and
     the frames after it that are complete now (up to 5 in all)."""
     ready = [files[0]]
     for g in files[1:5]:
-        if not _is_ready(g, seen, now, settle, run.reader):
+        if not (settled(g) and run.reader.try_read(g)):
             break
         ready.append(g)
     run.start(ready)

@@ -1,0 +1,95 @@
+"""Reading each frame once (issue 15): ``track`` of a commit's tree beside this tree's, same frames, same run.
+
+Each tree tracks the sequence in a fresh interpreter (start-up included), alternately, ``--repeat``
+times; the loads of the input frames are counted (the adapter's loader wrapped) and the wall time is
+taken. The baseline, measured in the same run, is pymeshlab loading and saving each frame once (the
+issue's yardstick): the figure to read is the ratio of ``track``'s time per frame to it.
+
+    python benchmarks/bench_track_reads.py --data DIR --ref b2e0657 [--repeat 2]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+_RUN = r'''
+import collections, json, sys, tempfile, time
+from pathlib import Path
+t0 = time.perf_counter()
+from meshlab_filters.meshlab import adapter
+from meshlab_filters.pipeline.track_folder import track_folder
+seq = Path(sys.argv[1])
+counts, real = collections.Counter(), adapter.load_meshset
+def load(p):
+    counts[Path(p).resolve()] += 1
+    return real(p)
+adapter.load_meshset = load
+frames = [f.resolve() for f in (seq / "frames").glob("*.ply")]
+with tempfile.TemporaryDirectory() as t:
+    s = track_folder(seq / "frames", Path(t) / "out", skeleton=seq / "gt" / "skeletons" / "frame_0001.json",
+                     progress=False)
+print(json.dumps({"seconds": time.perf_counter() - t0, "frames": len(frames), "done": len(s.done),
+                  "input_loads": sum(counts[f] for f in frames)}))
+'''
+
+_BASELINE = r'''
+import sys, tempfile, time
+from pathlib import Path
+import pymeshlab
+frames = sorted((Path(sys.argv[1]) / "frames").glob("*.ply"))
+with tempfile.TemporaryDirectory() as t:
+    t0 = time.perf_counter()
+    for f in frames:
+        ms = pymeshlab.MeshSet()
+        ms.load_new_mesh(str(f))
+        ms.save_current_mesh(str(Path(t) / f.name))
+    print((time.perf_counter() - t0) / len(frames))
+'''
+
+
+def _python(code: str, tree: Path, *args) -> str:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PYTHONPATH"] = str(tree)
+    return subprocess.run([sys.executable, "-c", code, *args], cwd=tempfile.gettempdir(), env=env,
+                          capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", required=True, help="a synthetic sequence (frames/, gt/skeletons/)")
+    ap.add_argument("--ref", required=True, help="the commit to compare with (e.g. the last before this change)")
+    ap.add_argument("--repeat", type=int, default=2)
+    args = ap.parse_args(argv)
+    runs = {"now": [], "ref": []}
+    base = []
+    with tempfile.TemporaryDirectory() as tmp:
+        wt = Path(tmp) / "ref"
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "-q", "--detach", str(wt), args.ref], check=True)
+        try:
+            for _ in range(args.repeat):
+                base.append(float(_python(_BASELINE, REPO, args.data)))
+                runs["ref"].append(json.loads(_python(_RUN, wt, args.data)))
+                runs["now"].append(json.loads(_python(_RUN, REPO, args.data)))
+        finally:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(wt)], check=True)
+    b = statistics.median(base)
+    print(f"{args.data}: pymeshlab load + save {b * 1000:.1f} ms per frame (median of {len(base)})")
+    print("| tree | input loads per frame | track per frame, start-up included | ÷ load + save |\n|---|---|---|---|")
+    for name, label in (("ref", args.ref), ("now", "this tree")):
+        r = runs[name]
+        n = r[0]["frames"]
+        sec = statistics.median(x["seconds"] for x in r) / n
+        print(f"| {label} | {r[0]['input_loads'] / n:.2f} | {sec:.3f} s | {sec / b:.1f}× |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
