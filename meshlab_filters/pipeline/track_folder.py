@@ -211,6 +211,8 @@ def _follow(folder: Path, output: RunFolder, run: "_TrackingRun", *, idle, settl
     warned: set[Path] = set()
     last_activity = time.monotonic()
     _warm_up(automatic_start=run.init is None)
+    if run.pool is not None:
+        log.info("track --follow: frames are read here as they arrive, so --workers reads none ahead")
     log.info("track --follow: watching %s (stop with Ctrl-C%s)", folder,
              f" or after {idle:g} s without a new frame" if idle else "")
 
