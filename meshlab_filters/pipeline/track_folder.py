@@ -119,8 +119,10 @@ def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, options: Tr
     have not changed for ``settle`` seconds, and it is tracked only if it then
     parses as a mesh; otherwise it is tried again later (a truncated PLY does
     not parse; the stability check is what guards formats without counts,
-    such as OBJ). A frame that stays unreadable is tracked (and recorded as
-    failed) once a later frame is ready, or when the run ends. Hidden files
+    such as OBJ). A frame that stays unreadable (for ``max(1 s, 5 × settle)``)
+    is tracked, and so recorded as failed, once a later frame is ready, or when
+    the run ends. The next frames settle while one is tracked, so a backlog
+    does not wait ``settle`` per frame. Hidden files
     (``.*``) and files whose extension is not a mesh format (``*.part``,
     ``*.tmp``) are never read. Frames are expected in natural order of name; a
     frame that appears after a later one was tracked is left for a later
