@@ -25,8 +25,12 @@ import argparse
 import logging
 import signal
 import threading
+from typing import TYPE_CHECKING
 
 from meshlab_filters.cli.types import failures_summary, frames_summary, int_at_least, number_in, progress_wanted
+
+if TYPE_CHECKING:  # imported where used: 'track --help' stays cheap
+    from meshlab_filters.io.run_folder import RunLayout
 
 log = logging.getLogger(__name__)
 
