@@ -116,6 +116,145 @@ def robustness(bodies, vertices) -> list[str]:
     return rows
 
 
+# ---------------------------------------------------------------------------
+# issue 18 item 4: every frame of the real-motion and contact sequences, before/after initialisation through
+# contact, and the frame the chooser picks
+def _point_to_polyline(p, pts) -> float:
+    best = np.inf
+    for a, b in zip(pts, pts[1:]):
+        ab = b - a
+        t = np.clip((p - a) @ ab / max(ab @ ab, 1e-300), 0.0, 1.0)
+        best = min(best, float(np.linalg.norm(p - (a + t * ab))))
+    return best
+
+
+def torso_as_one_errors(est, gt, height) -> np.ndarray:
+    """Per-joint error / height, the chest joint scored as one torso with the body.
+
+    Where the chest/body boundary sits along the spine is a convention (it is
+    drawn differently by every rig), so the chest joint's error is its distance
+    to the true spine (pelvis -> chest -> neck polyline); every other joint is
+    compared with its true place.
+    """
+    err = np.linalg.norm(est - gt, axis=1)
+    c = JOINT_INDEX["chest"]
+    err[c] = _point_to_polyline(est[c], [gt[JOINT_INDEX[n]] for n in ("pelvis", "chest", "neck")])
+    return err / height
+
+
+def _lr_errors(est, gt) -> int:
+    lr = 0
+    for j in PAIRED:
+        for s, o in (("l", "r"), ("r", "l")):
+            e = est[JOINT_INDEX[f"{s}_{j}"]]
+            lr += np.linalg.norm(e - gt[JOINT_INDEX[f"{s}_{j}"]]) >= np.linalg.norm(e - gt[JOINT_INDEX[f"{o}_{j}"]])
+    return int(lr)
+
+
+def contact_sequences(bodies):
+    """(name, clip, start, frames, body, scale, up): every real-motion window on each body, then ``touch``."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_real_motion import SEQUENCES
+
+    out, seen = [], set()
+    for name, clip, start, n, _body, scale, up, _ in SEQUENCES:
+        for body in bodies:
+            if (name, body) not in seen:
+                seen.add((name, body))
+                out.append((name, clip, start, n, body, scale, up))
+    return out + [("touch", None, 0.0, 40, body, 1.0, "y") for body in bodies]
+
+
+def _frame_loader(seq, mocap: Path, cache: Path | None, vertices: int):
+    name, clip, start, n, body, scale, up = seq
+
+    def load(k):  # 0-based
+        path = cache / f"{name}_{body}" / f"{k + 1:04d}.npz" if cache else None
+        if path is not None and path.exists():
+            z = np.load(path)
+            return z["v"], z["f"], z["j"], float(z["h"])
+        kw = dict(motion="touch") if clip is None else dict(motion="bvh", bvh=mocap / f"{clip}.bvh", start=start)
+        fr = generate_frame(k + 1, frames=n, body=body, vertices=vertices, scale=scale, up=up, **kw)
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            np.savez(path, v=fr.vertices, f=fr.faces, j=fr.skeleton.joints, h=fr.height, genus=fr.genus)
+        return fr.vertices, fr.faces, fr.skeleton.joints, float(fr.height)
+    return load
+
+
+def contact(bodies, vertices, mocap: Path, cache: Path | None, json_out: Path | None) -> list[str]:
+    """Every frame: plain initialisation (before) and through contact (after); the chooser's pick."""
+    from meshlab_filters.tracking.choose_initial_frame import choose_initial_frame
+
+    rows = ["| sequence | body | frames | before: answered | before: within limits | after: answered | "
+            "after: within limits | after: through contact (within limits) | after: MPJPE % mean / worst frame "
+            "| after: L/R errors | chooser: frame (score) | chooser: MPJPE % / worst joint % | chooser: s |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    records = []
+    tot = dict(n=0, b_ok=0, b_good=0, a_ok=0, a_good=0)
+    for seq in contact_sequences(bodies):
+        name, clip, start, n, body, scale, up = seq
+        load = _frame_loader(seq, mocap, cache, vertices)
+        per = []
+        for k in range(n):
+            v, f, gt, h = load(k)
+            rec = {"frame": k + 1}
+            for tag, kw in (("before", {}), ("after", {"through_contact": True})):
+                t = time.perf_counter()
+                try:
+                    res = initialise_skeleton(v, f, **kw)
+                except SkeletonInitialisationError as exc:
+                    rec[tag] = {"ok": False, "reason": exc.reason, "seconds": time.perf_counter() - t}
+                    continue
+                err = torso_as_one_errors(res.skeleton.joints, gt, h)
+                lr = _lr_errors(res.skeleton.joints, gt)
+                rec[tag] = {"ok": True, "mpjpe": float(err.mean()), "worst": float(err.max()),
+                            "worst_joint": JOINT_NAMES[int(err.argmax())], "lr_errors": lr, "score": res.score,
+                            "cuts": len(res.cuts), "seconds": time.perf_counter() - t,
+                            "good": bool(err.mean() <= 0.04 and err.max() <= 0.10 and lr == 0)}
+            per.append(rec)
+        t = time.perf_counter()
+        try:
+            ch = choose_initial_frame(lambda k: load(k)[:2], n)
+            _, _, gt, h = load(ch.index)
+            err = torso_as_one_errors(ch.skeleton.joints, gt, h)
+            chooser = (f"{ch.index + 1} ({ch.score:.2f}{', contact' if ch.through_contact else ''})",
+                       f"{100 * err.mean():.1f} / {100 * err.max():.1f}")
+            ch_rec = {"frame": ch.index + 1, "score": ch.score, "mpjpe": float(err.mean()), "worst": float(err.max()),
+                      "lr_errors": _lr_errors(ch.skeleton.joints, gt), "through_contact": ch.through_contact}
+        except SkeletonInitialisationError as exc:
+            chooser, ch_rec = ("refused", "–"), {"refused": str(exc)}
+        t_ch = time.perf_counter() - t
+        b_ok = sum(r["before"]["ok"] for r in per)
+        b_good = sum(r["before"].get("good", False) for r in per)
+        a_ok = sum(r["after"]["ok"] for r in per)
+        a_good = sum(r["after"].get("good", False) for r in per)
+        contact_n = sum(r["after"].get("cuts", 0) > 0 for r in per)
+        contact_good = sum(r["after"].get("cuts", 0) > 0 and r["after"]["good"] for r in per)
+        answered = [r["after"] for r in per if r["after"]["ok"]]
+        mp = (f"{100 * np.mean([a['mpjpe'] for a in answered]):.1f} / {100 * max(a['mpjpe'] for a in answered):.1f}"
+              if answered else "–")
+        lr = sum(a["lr_errors"] > 0 for a in answered)
+        what = f"{clip} {start:g} s" if clip else "touch"
+        rows.append(f"| {name} ({what}{', z up mm' if up == 'z' else ''}) | {body} | {n} | {b_ok} | {b_good} | {a_ok} "
+                    f"| {a_good} | {contact_n} ({contact_good}) | {mp} | {lr} | {chooser[0]} | {chooser[1]} "
+                    f"| {t_ch:.1f} |")
+        print(rows[-1], file=sys.stderr, flush=True)
+        for key, val in (("n", n), ("b_ok", b_ok), ("b_good", b_good), ("a_ok", a_ok), ("a_good", a_good)):
+            tot[key] += val
+        records.append({"sequence": name, "clip": clip, "start": start, "body": body, "scale": scale, "up": up,
+                        "frames": per, "chooser": ch_rec, "chooser_seconds": t_ch})
+    rows += ["", f"All sequences: {tot['n']} frames; before: {tot['b_ok']} answered, {tot['b_good']} within limits; "
+             f"after: {tot['a_ok']} answered, {tot['a_good']} within limits (mean ≤ 4 %, worst joint ≤ 10 % of the "
+             "height, no left/right error)."]
+    if json_out is not None:
+        from meshlab_filters.io.atomic import atomic_write_text
+        import json
+
+        atomic_write_text(json_out, json.dumps(records, indent=1, default=float) + "\n")
+    return rows
+
+
 def _median_time(fn, repeats) -> float:
     ts = []
     for _ in range(repeats):
@@ -165,10 +304,19 @@ def main(argv=None) -> int:
     ap.add_argument("--vertices", type=int, default=30000)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--bodies", default="procedural,makehuman")
-    ap.add_argument("--what", choices=("all", "accuracy", "speed", "robustness"), default="all")
+    ap.add_argument("--what", choices=("all", "accuracy", "speed", "robustness", "contact"), default="all",
+                    help="contact: every frame of the real-motion (../shared/mocap) and touch sequences, plain "
+                         "initialisation vs through contact, and the frame choose_initial_frame picks (not in all)")
+    ap.add_argument("--mocap", default=str(ROOT.parent / "shared" / "mocap"), help="CMU BVH clips (contact)")
+    ap.add_argument("--cache", default=None, help="folder caching the generated frames as .npz (contact; never the repo)")
+    ap.add_argument("--json", default=None, help="per-frame numbers of contact as JSON")
     args = ap.parse_args(argv)
     bodies = [b for b in args.bodies.split(",") if b]
     out = []
+    if args.what == "contact":
+        out += ["### Initialisation through contact, every frame", ""] + contact(
+            bodies, args.vertices, Path(args.mocap), Path(args.cache) if args.cache else None,
+            Path(args.json) if args.json else None) + [""]
     if args.what in ("all", "speed"):
         out += ["### Speed", ""] + speed(bodies, args.vertices, args.repeats) + [""]
     if args.what in ("all", "accuracy"):

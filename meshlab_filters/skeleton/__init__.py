@@ -6,7 +6,7 @@
 - :mod:`~.extract_fused_limb_skeletons`: re-extract the skeleton of limbs fused
   with other parts from geodesic bands (4.3.1);
 - :mod:`~.predict_motion`: the next frame's starting pose from the previous ones;
-- :mod:`~.options`: :class:`RealignmentOptions`.
+- :mod:`~.options`: :class:`RealignmentOptions`, :class:`InitialisationOptions`.
 
 Arrays only: :mod:`meshlab_filters.model` and :mod:`meshlab_filters.segmentation`,
 never pymeshlab. The names below are read from their modules on first use.
@@ -18,7 +18,7 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
                     "initialise_from_geodesic_bands"),
     **dict.fromkeys(["realign_skeleton", "RealignmentResult", "RealignmentReference", "realignment_reference"],
                     "realign_to_segmentation"),
-    "RealignmentOptions": "options",
+    **dict.fromkeys(["RealignmentOptions", "InitialisationOptions"], "options"),
     **dict.fromkeys(["fused_limb_skeletons", "FusedLimbSkeletons", "LimbPath", "LIMB_CHAINS"],
                     "extract_fused_limb_skeletons"),
     **dict.fromkeys(["predict_skeleton", "predict_joints", "PREDICTORS"], "predict_motion"),

@@ -128,6 +128,7 @@ def _refuse(reason: str, message: str):
     exc = SkeletonInitialisationError(f"cannot initialise the skeleton ({reason}): {message}; "
                                       "pass a skeleton JSON file instead")
     exc.reason = reason
+    exc.detail = message
     raise exc
 
 
@@ -166,6 +167,25 @@ class InitialisationResult:
         Genus of the component used (Euler characteristic).
     n_vertices_ignored : int
         Vertices outside the largest connected component (not used).
+    score : float
+        Well-definedness of the frame, in [0, 1]: the geometric mean of
+        :attr:`score_terms` (each floored at 0.05, so that one failed term sinks
+        the frame), halved for every cut made through contact (so a frame fitted without
+        any cut scores above every frame that needed one, unless its own terms
+        are poor). 1 = five clearly separate extremities, no loop, limbs apart,
+        symmetric limb lengths, feet clearly pointing to one side.
+    score_terms : dict of str to float
+        The terms of :attr:`score`, each in [0, 1]: ``head`` (the head's branch
+        clearly shorter than an arm's), ``facing`` (the feet point clearly to
+        the front: left and right well defined), ``limbs_apart`` (mid-limb level
+        sets one limb wide), ``symmetry`` (left and right arm, and leg, lengths
+        alike), ``genus`` (1 / (1 + genus of the mesh): loops made by contact).
+    actions : list of str
+        What was done beyond the plain method, in words (empty for a
+        well-defined frame): the cuts through contact, and the limbs whose
+        length was taken from the other side because a cut shortened them.
+    cuts : list of (k, 2) ndarray of int64
+        Mesh edges (input vertex indices) removed from the vertex graph by each cut.
     """
 
     skeleton: Skeleton
@@ -183,6 +203,10 @@ class InitialisationResult:
     n_vertices_ignored: int = 0
     pruned_branches: int = 0
     timings: dict = field(default_factory=dict)
+    score: float = 1.0
+    score_terms: dict = field(default_factory=dict)
+    actions: list = field(default_factory=list)
+    cuts: list = field(default_factory=list)
 
     @property
     def joints(self) -> dict:
@@ -194,7 +218,8 @@ class InitialisationResult:
                 f"{self.graph.number_of_edges()} edges, extremities "
                 + ", ".join(f"{k}=v{v}" for k, v in self.extremities.items())
                 + f", {self.n_bands} bands of width {self.band_width:.3g}, seed ring {len(self.seed_vertices)} vertices,"
-                f" genus {self.genus}, {self.pruned_branches} short branches pruned>")
+                f" genus {self.genus}, {self.pruned_branches} short branches pruned, well-definedness {self.score:.2f}"
+                + (f"; {'; '.join(self.actions)}" if self.actions else "") + ">")
 
 
 # ---------------------------------------------------------------------------
@@ -249,8 +274,12 @@ def _remove_small_loops(G, loop_tolerance: int, genus: int):
         # discretisation noise (saddles inside one band) and are contracted
         if span > loop_tolerance and genus > 0:
             pos = np.array([G.nodes[u]["position"] for u in cyc])
-            _refuse("loop", f"the band graph has a loop over {span} bands (around {np.round(pos.mean(0), 4).tolist()}); "
-                    f"mesh genus {genus}: limbs touching each other or the body (fused hands, legs together)")
+            try:
+                _refuse("loop", f"the band graph has a loop over {span} bands (around {np.round(pos.mean(0), 4).tolist()}); "
+                        f"mesh genus {genus}: limbs touching each other or the body (fused hands, legs together)")
+            except SkeletonInitialisationError as exc:
+                exc.loop = (G, list(cyc))  # the band graph and its cycle, for the cut of initialisation through contact
+                raise
         _merge_nodes(G, cyc)
 
 
@@ -309,16 +338,51 @@ def _prune(G, root, min_length: float, width: float, min_tip_distance: float = 0
         n_pruned += removed
 
 
+def _drop_cut_stubs(G, root, width, cut_distance, n_keep=5) -> int:
+    """Remove the stubs a cut leaves: branches ending at the cut, beyond the five extremities.
+
+    A cut across a limb lying on the body (a hand on the chest cut at the
+    forearm) leaves a stub hanging on the body beside the free part of the same
+    limb; a cut across the web of hull volume between an elbow and the waist
+    leaves a ridge on the torso. While more than ``n_keep`` leaves (the root
+    apart) remain and some end at the cut (tip within two band widths of it),
+    the shortest of those branches is removed.
+    """
+    removed = 0
+    while True:
+        leaves = [u for u in G.nodes if G.degree(u) == 1 and u != root]
+        if len(leaves) <= n_keep:
+            return removed
+        at_cut = []
+        for leaf in leaves:
+            if cut_distance[G.nodes[leaf]["far_vertex"]] <= 2.0 * width:
+                path, junction = _branch_from_leaf(G, leaf, root)
+                if junction is None:
+                    continue
+                length = G.nodes[leaf]["dmax"] - G.nodes[junction]["band"] * width
+                at_cut.append((length, path))
+        if not at_cut:
+            return removed
+        G.remove_nodes_from(min(at_cut, key=lambda b: b[0])[1])
+        removed += 1
+
+
 def _tree_graph(vertices, edges, areas, dist, width, root_vertex, loop_tolerance, prune_length, genus,
-                min_tip_distance=0.0):
+                min_tip_distance=0.0, cut_distance=None, n_leaves=5):
     G, comp = geodesic_band_graph(vertices, edges, areas, dist, width)
     root = int(comp[root_vertex])
-    _remove_small_loops(G, loop_tolerance, genus)
+    try:
+        _remove_small_loops(G, loop_tolerance, genus)
+    except SkeletonInitialisationError as exc:
+        exc.loop = exc.loop + (comp,)
+        raise
     # the root may have been merged into another node
     for u in G.nodes:
         if comp[root_vertex] in G.nodes[u]["members"]:
             root = u
     n_pruned = _prune(G, root, prune_length, width, min_tip_distance)
+    if cut_distance is not None:
+        n_pruned += _drop_cut_stubs(G, root, width, cut_distance, n_leaves)
     for a, b in G.edges:
         G.edges[a, b]["length"] = float(np.linalg.norm(G.nodes[a]["position"] - G.nodes[b]["position"]))
     leaves = [u for u in G.nodes if G.degree(u) == 1 and u != root]
@@ -326,8 +390,12 @@ def _tree_graph(vertices, edges, areas, dist, width, root_vertex, loop_tolerance
 
 
 # ---------------------------------------------------------------------------
-def _classify(G, leaves, tip_vertices, tip_dist):
-    """Return indices into ``leaves`` as (head, hand_a, hand_b, foot_a, foot_b)."""
+def _classify(G, leaves, tip_vertices, tip_dist, diagnostics=None):
+    """Return indices into ``leaves`` as (head, hand_a, hand_b, foot_a, foot_b).
+
+    ``diagnostics`` (a dict), when given, receives ``head_ratio``: the head's
+    branch over the shorter arm's (below 0.8 to be told apart).
+    """
     import networkx as nx
 
     paths = {}
@@ -366,6 +434,8 @@ def _classify(G, leaves, tip_vertices, tip_dist):
 
     head_branch = branch(head, ha, hb)
     arm_branch = min(branch(ha, head, hb), branch(hb, head, ha))
+    if diagnostics is not None:
+        diagnostics["head_ratio"] = float(head_branch / arm_branch) if arm_branch > 0 else np.inf
     if not head_branch < 0.8 * arm_branch:
         _refuse("ambiguous_extremities", f"head and hands cannot be told apart: the head's branch ({head_branch:.4g}) is "
                 f"not clearly shorter than the arms' ({arm_branch:.4g})")
@@ -377,93 +447,33 @@ def _unit(v):
     return v / n if n > 0 else v
 
 
+
 # ---------------------------------------------------------------------------
-def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: float = 2.0,
-                        prune_fraction: float = 0.1, extremity_fraction: float = 0.35, loop_tolerance: int = 3,
-                        seed_fraction: float = 0.33, max_limb_radius: float = 0.08, proportions: dict | None = None) -> InitialisationResult:
-    """Fit the 20-joint skeleton to one well-defined frame from geodesic bands.
+@dataclass(eq=False)
+class _Mesh:
+    """The largest connected component of a frame and its vertex graph."""
 
-    Parameters
-    ----------
-    vertices : (n, 3) array_like of float
-        Mesh vertices, any unit, any orientation.
-    faces : (m, 3) array_like of int
-        Triangles. Only the largest connected component is used.
-    n_bands : int
-        Number of geodesic-distance bands between the seed ring and the
-        farthest vertex (the band width is never below ``min_band_width``
-        mean edge lengths).
-    min_band_width : float
-        Smallest band width, in multiples of the mean edge length, so that
-        each band is a connected ring of the mesh.
-    prune_fraction : float
-        Leaf branches shorter than this fraction of the largest geodesic
-        distance from the seed (fingers, heels, bumps) are pruned.
-    extremity_fraction : float
-        A leaf whose tip is nearer the seed than this fraction of the largest
-        geodesic distance is a bump or phantom hull volume, not an extremity.
-    loop_tolerance : int
-        Loops of the band graph spanning at most this many bands are noise and
-        contracted; a longer loop refuses the frame (reason ``"loop"``).
-    seed_fraction : float
-        Position of the central cross-section along the geodesic head → foot
-        distance (fraction from the head).
-    max_limb_radius : float
-        Largest RMS radius of the level set at a wrist, elbow, knee or ankle,
-        as a fraction of the body height; a wider one means the limb touches
-        something (reason ``"fused_limbs"``).
-    proportions : dict, optional
-        Overrides of :data:`VITRUVIAN_PROPORTIONS`.
+    v_all: np.ndarray
+    keep: np.ndarray
+    v: np.ndarray
+    f: np.ndarray
+    edges: np.ndarray
+    counts: np.ndarray
+    geo: GeodesicSolver
+    areas: np.ndarray
+    genus: int
+    width_floor: float
+    ignored: int
 
-    Returns
-    -------
-    InitialisationResult
-        The skeleton, the unstructured graph, the extremities and the band
-        parameters.
 
-    Raises
-    ------
-    InvalidMeshError
-        Bad arrays.
-    SkeletonInitialisationError
-        The frame does not allow an answer; ``exc.reason`` names why
-        (``"too_small"``, ``"extremity_count"``, ``"loop"``,
-        ``"ambiguous_extremities"``, ``"fused_limbs"``, ``"facing_direction"``,
-        ``"proportions"``; see the module docstring).
-
-    Notes
-    -----
-    Left/right convention: ``left = up × facing`` with up = pelvis → neck and
-    facing = the chest normal oriented towards the toes (see the module
-    docstring). Nothing depends on the mesh's axes or unit.
-
-    References
-    ----------
-    .. [1] N. S. Lee, thesis (2008), sections 3.2 and 4.1.
-    .. [2] R. Tadano et al., ICME 2007 (geodesic-distance skeleton extraction).
-    """
-    import time
-
-    t0 = time.perf_counter()
-    timings = {}
-    P = dict(VITRUVIAN_PROPORTIONS)
-    if proportions:
-        unknown = set(proportions) - set(P)
-        if unknown:
-            raise InvalidParameterError(f"unknown proportion(s) {sorted(unknown)}; expected some of {sorted(P)}")
-        P.update(proportions)
-    if n_bands < 8:
-        raise InvalidParameterError(f"expected n_bands >= 8, got {n_bands}")
+def _prepare(vertices, faces, min_band_width) -> _Mesh:
     v_all, f_all = validate_mesh(vertices, faces, name="frame")
     if len(f_all) < 100:
         _refuse("too_small", f"expected a body mesh, found only {len(f_all)} faces")
-
-    # -- largest connected component -------------------------------------
     e_all, c_all = unique_edges(f_all, len(v_all), return_counts=True)
     geo_all = GeodesicSolver(v_all, edges=e_all)
     n_comp, lab = connected_components(geo_all.graph, directed=False)
-    keep_label = np.argmax(np.bincount(lab))
-    keep = lab == keep_label
+    keep = lab == np.argmax(np.bincount(lab))
     ignored = int((~keep).sum())
     if ignored:
         log.info("initialise_skeleton: ignoring %d vertices outside the largest of %d components", ignored, n_comp)
@@ -478,11 +488,31 @@ def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: f
     else:
         edges, counts = unique_edges(f, len(v), return_counts=True)
         geo = GeodesicSolver(v, edges=edges)
+    return _Mesh(v_all=v_all, keep=keep, v=v, f=f, edges=edges, counts=counts, geo=geo, areas=vertex_areas(v, f),
+                 genus=_genus(len(v), edges, counts, len(f)), width_floor=min_band_width * float(geo.edge_lengths.mean()),
+                 ignored=ignored)
+
+
+def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_vertices=None):
+    """The method on the vertex graph ``edges`` (all of the mesh's, or some cut away); returns (result, diagnostics).
+
+    ``cut_vertices`` (vertices at the cuts made through contact): a limb whose
+    tip lies at a cut was shortened by it; its length is then taken from the
+    limb on the other side.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    timings = {}
+    diag = {}
+    v, areas, genus, width_floor = m.v, m.areas, m.genus, m.width_floor
+    n_bands, prune_fraction, extremity_fraction = opts.n_bands, opts.prune_fraction, opts.extremity_fraction
+    loop_tolerance, seed_fraction, max_limb_radius = opts.loop_tolerance, opts.seed_fraction, opts.max_limb_radius
     lengths = geo.edge_lengths
-    areas = vertex_areas(v, f)
-    genus = _genus(len(v), edges, counts, len(f))
-    width_floor = min_band_width * float(lengths.mean())
-    timings["graph"] = time.perf_counter() - t0
+    d_cut = None
+    if cut_vertices is not None and len(cut_vertices):
+        d_cut = geo.compute_distance(cut_vertices)
+        d_cut = np.where(np.isfinite(d_cut), d_cut, np.inf)
 
     # -- pass 1: from one extremity tip (the vertex farthest from the centre),
     # whose level sets are cross-sections everywhere, to find and name the
@@ -490,13 +520,19 @@ def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: f
     # shoulder: then the other end of the body's geodesic diameter is tried.
     centroid = (v * areas[:, None]).sum(0) / areas.sum()
     s0 = int(np.argmin(np.linalg.norm(v - centroid, axis=1)))
-    first_tip = int(np.argmax(geo.compute_distance(s0)))
+    d_s0 = geo.compute_distance(s0)
+    reach = np.isfinite(d_s0)
+    if not reach.all():  # a cut may leave a sliver apart: the body is the piece of the centre
+        d_s0 = np.where(reach, d_s0, -1.0)
+    first_tip = int(np.argmax(d_s0))
     attempts = []
     for _attempt in range(2):
         d0 = geo.compute_distance(first_tip)
+        d0 = np.where(np.isfinite(d0), d0, np.nanmax(np.where(np.isfinite(d0), d0, np.nan)))
         width1 = max(d0.max() / n_bands, width_floor)
         G1, root1, leaves1, _ = _tree_graph(v, edges, areas, d0, width1, first_tip, loop_tolerance,
-                                            0.5 * prune_fraction * d0.max(), genus, extremity_fraction * d0.max())
+                                            0.5 * prune_fraction * d0.max(), genus, extremity_fraction * d0.max(),
+                                            d_cut, 4)
         G1.nodes[root1]["far_vertex"] = first_tip
         leaves1 = [root1] + leaves1
         attempts.append([np.round(v[G1.nodes[u]["far_vertex"]], 4).tolist() for u in leaves1])
@@ -508,7 +544,9 @@ def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: f
                 f"tips at {attempts[0]} (and {len(attempts[1])} from the other end of the body: {attempts[1]})")
     tips = [G1.nodes[u]["far_vertex"] for u in leaves1]
     tip_dist = geo.compute_distance_per_source(tips)
-    head_i, ha, hb, fa, fb = _classify(G1, leaves1, tips, tip_dist)
+    if not np.isfinite(tip_dist).all():
+        tip_dist = np.where(np.isfinite(tip_dist), tip_dist, np.nanmax(np.where(np.isfinite(tip_dist), tip_dist, np.nan)))
+    head_i, ha, hb, fa, fb = _classify(G1, leaves1, tips, tip_dist, diag)
     timings["pass1"] = time.perf_counter() - t0
 
     # -- pass 2: central cross-section ring, then the final band graph --------
@@ -526,9 +564,11 @@ def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: f
     _, rl = connected_components(sub, directed=False)
     ring = ring[rl == np.argmax(np.bincount(rl))]
     d = geo.compute_distance(ring)
+    if not np.isfinite(d).all():
+        d = np.where(np.isfinite(d), d, np.nanmax(np.where(np.isfinite(d), d, np.nan)))
     width = max(d.max() / n_bands, width_floor)
     G, root, leaves, n_pruned = _tree_graph(v, edges, areas, d, width, int(ring[0]), loop_tolerance,
-                                            prune_fraction * d.max(), genus, extremity_fraction * d.max())
+                                            prune_fraction * d.max(), genus, extremity_fraction * d.max(), d_cut, 5)
     if len(leaves) != 5:
         pos = [np.round(v[G.nodes[u]["far_vertex"]], 4).tolist() for u in leaves]
         _refuse("extremity_count", f"found {len(leaves)} extremities from the central cross-section, expected 5; tips at {pos}")
@@ -551,12 +591,33 @@ def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: f
         tips = [G.nodes[by_role[k]]["far_vertex"] for k in range(5)]
         tip_dist = tip_dist.copy()
         tip_dist[moved] = geo.compute_distance_per_source([tips[k] for k in moved])
+        if not np.isfinite(tip_dist).all():
+            tip_dist = np.where(np.isfinite(tip_dist), tip_dist,
+                                np.nanmax(np.where(np.isfinite(tip_dist), tip_dist, np.nan)))
         L_hf = float(min(tip_dist[head_i][tips[fa]], tip_dist[head_i][tips[fb]]))
+
+    # -- limbs shortened by a cut through contact ------------------------------
+    # a cut across a limb (at the wrist of a hand lying on the chest) leaves
+    # that limb's tip at the cut: its missing length is the difference of the
+    # two sides' tip -> head-tip distances (symmetric limb lengths)
+    offset = dict.fromkeys(range(5), 0.0)
+    shortened = []
+    if d_cut is not None:
+        for a, b in ((ha, hb), (fa, fb)):
+            at_cut = [d_cut[tips[k]] <= 2.0 * width for k in (a, b)]
+            if at_cut[0] != at_cut[1]:
+                short, other = (a, b) if at_cut[0] else (b, a)
+                missing = float(tip_dist[other][tips[head_i]] - tip_dist[short][tips[head_i]])
+                if missing > 0:
+                    offset[short] = missing
+                    shortened.append(short)
+        if fa in shortened or fb in shortened:
+            L_hf = float(tip_dist[head_i][tips[fb if fa in shortened else fa]])
 
     # -- fit the structured skeleton ----------------------------------------
     tip_v = {k: tips[k] for k in (head_i, ha, hb, fa, fb)}
-    L_ff = float(tip_dist[fa][tips[fb]])
-    L_hh = float(tip_dist[ha][tips[hb]])
+    L_ff = float(tip_dist[fa][tips[fb]]) + offset[fa] + offset[fb]
+    L_hh = float(tip_dist[ha][tips[hb]]) + offset[ha] + offset[hb]
     span = {"arm": 0.5 * L_hh, "leg": 0.5 * L_ff, "head": L_hf - 0.5 * L_ff}
     H = 0.5 * (L_hf / P["height_per_head_foot"] + L_ff / P["height_per_foot_foot"])
     if not (0.3 * H < span["head"] < 0.9 * H and 0.25 * H < span["arm"] < 0.8 * H):
@@ -568,6 +629,12 @@ def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: f
 
     def ring_centroid(k, s, other=None):
         """Centre of the level set at geodesic distance ``s`` from tip ``k``."""
+        s = s - offset[k]
+        if s < half_width and offset[k] > 0:
+            # before the cut end of a shortened limb: continue its end's axis
+            end = v[tip_v[k]]
+            axis = _unit(end - ring_centroid(k, offset[k] + 4.0 * half_width, other))
+            return end + axis * (half_width - s) if s < 0 else end
         dk = tip_dist[k]
         mask = np.ones(len(v), bool) if other is None else dk <= tip_dist[other]
         for grow in (1.0, 2.0, 4.0):
@@ -575,7 +642,7 @@ def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: f
             if sel.sum() >= 3:
                 w = areas[sel]
                 c = (v[sel] * w[:, None]).sum(0) / w.sum()
-                spread[(k, round(s, 12))] = float(np.sqrt((w * ((v[sel] - c) ** 2).sum(1)).sum() / w.sum()))
+                spread[(k, round(s + offset[k], 12))] = float(np.sqrt((w * ((v[sel] - c) ** 2).sum(1)).sum() / w.sum()))
                 return c
         return v[tip_v[k]]
 
@@ -597,10 +664,12 @@ def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: f
     for k, which, mid_joints in ((ha, "arm", ("wrist", "elbow")), (hb, "arm", ("wrist", "elbow")),
                                  (fa, "leg", ("ankle", "knee")), (fb, "leg", ("ankle", "knee"))):
         for n in mid_joints:
-            limb_radii[(k, n)] = spread.get((k, round(P[n] * span[which], 12)), 0.0) / H
-    worst = max(limb_radii, key=limb_radii.get)
+            if (k, round(P[n] * span[which], 12)) in spread:
+                limb_radii[(k, n)] = spread[(k, round(P[n] * span[which], 12))] / H
+    worst = max(limb_radii, key=limb_radii.get) if limb_radii else None
+    diag["limb_radius"] = limb_radii[worst] if worst else 0.0
     log.debug("initialise_skeleton: mid-limb level-set radii / H: %s", {f"{k}:{n}": round(r, 4) for (k, n), r in limb_radii.items()})
-    if limb_radii[worst] > max_limb_radius:
+    if worst and limb_radii[worst] > max_limb_radius:
         _refuse("fused_limbs", f"the level set at a {worst[1]} is {limb_radii[worst]:.3f} × the height across "
                 f"(more than {max_limb_radius:g}): that limb touches the body or another limb")
     head_top = ring_centroid(head_i, P["head_top"] * span["head"])
@@ -617,6 +686,8 @@ def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: f
     fwd = np.mean([fd - up * (fd @ up) for fd in foot_dirs], axis=0)
     shoulder_line = arms[0][3] - arms[1][3]
     normal = _unit(np.cross(up, shoulder_line))
+    diag["facing_cos"] = float(abs(normal @ _unit(fwd)))
+    diag["foot_length"] = float(np.linalg.norm(fwd) / ((P["ankle"] - P["toe"]) * span["leg"]))
     if np.linalg.norm(fwd) < 0.25 * (P["ankle"] - P["toe"]) * span["leg"] or abs(normal @ _unit(fwd)) < 0.3:
         _refuse("facing_direction", "the feet do not point clearly to the front or back of the body, "
                 "so left and right cannot be told")
@@ -649,12 +720,13 @@ def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: f
         _refuse("proportions", f"the fitted skeleton is degenerate: {exc}")
 
     roles = dict(zip([ha, hb, fa, fb, head_i], ["l_hand_tip", "r_hand_tip", "l_toe", "r_toe", "head_top"]))
+    diag["shortened"] = [roles[k] for k in shortened]
     for u in G.nodes:
         G.nodes[u]["role"] = ""
         G.nodes[u].pop("members", None)
     for u, k in names.items():
         G.nodes[u]["role"] = roles[order[k]]
-    old_index = np.flatnonzero(keep)
+    old_index = np.flatnonzero(m.keep)
     for u in G.nodes:  # vertex indices of the input mesh
         G.nodes[u]["far_vertex"] = int(old_index[G.nodes[u]["far_vertex"]])
         G.nodes[u].pop("band_hi", None)
@@ -663,10 +735,244 @@ def initialise_skeleton(vertices, faces, *, n_bands: int = 40, min_band_width: f
         extremities[roles[order[k]]] = G.nodes[u]["far_vertex"]
     extremities = {n: extremities[n] for n in EXTREMITY_NAMES}
     timings["total"] = time.perf_counter() - t0
-    log.debug("initialise_skeleton timings: %s", timings)
-    return InitialisationResult(
+    res = InitialisationResult(
         skeleton=skeleton, graph=G, extremities=extremities,
-        extremity_positions={n: v_all[i].copy() for n, i in extremities.items()},
+        extremity_positions={n: m.v_all[i].copy() for n, i in extremities.items()},
         n_bands=int(np.ceil(d.max() / width)), band_width=float(width), seed_vertices=old_index[ring],
-        body_height=float(H), up=up, facing=facing, left=left, genus=genus, n_vertices_ignored=ignored,
+        body_height=float(H), up=up, facing=facing, left=left, genus=genus, n_vertices_ignored=m.ignored,
         pruned_branches=n_pruned, timings=timings)
+    return res, diag
+
+
+def _limb_length(J, names) -> float:
+    return float(sum(np.linalg.norm(J[JOINT_INDEX[a]] - J[JOINT_INDEX[b]]) for a, b in zip(names, names[1:])))
+
+
+def _score_terms(res: InitialisationResult, diag: dict, opts) -> dict:
+    """The well-definedness terms of a fit, each in [0, 1] (see :attr:`InitialisationResult.score_terms`)."""
+    J = res.skeleton.joints
+    sym = []
+    for chain in (("shoulder", "elbow", "wrist", "hand_tip"), ("hip", "knee", "ankle", "toe")):
+        lo, hi = sorted(_limb_length(J, [f"{s}_{n}" for n in chain]) for s in "lr")
+        sym.append(lo / hi if hi > 0 else 0.0)
+    clip = lambda x: float(np.clip(x, 0.0, 1.0))  # noqa: E731
+    return {
+        # head's branch / arm's branch: refused at 0.8, about 0.45 on a body standing apart
+        "head": clip((0.8 - diag.get("head_ratio", 0.8)) / 0.3),
+        # |chest normal . toe direction|: refused below 0.3
+        "facing": clip((diag.get("facing_cos", 0.3) - 0.3) / 0.5),
+        # widest mid-limb level set: refused above max_limb_radius, about 0.03 H on a limb apart
+        "limbs_apart": clip((opts.max_limb_radius - diag.get("limb_radius", 0.0)) / (0.5 * opts.max_limb_radius)),
+        # shorter over longer side, 1 when symmetric, 0 at 20 % difference
+        "symmetry": clip((min(sym) - 0.8) / 0.2),
+        "genus": 1.0 / (1.0 + res.genus),
+    }
+
+
+def _finish(res: InitialisationResult, diag: dict, opts, actions, cuts) -> InitialisationResult:
+    res.score_terms = _score_terms(res, diag, opts)
+    res.actions = list(actions) + [f"{n} limb shortened by the cut: its length taken from the other side"
+                                   for n in diag.get("shortened", [])]
+    res.cuts = list(cuts)
+    # geometric mean: one failed term (an upside-down fit has no symmetric limbs) sinks the frame
+    terms = np.maximum(np.array(list(res.score_terms.values())), 0.05)
+    res.score = float(np.exp(np.log(terms).mean()) * 0.5 ** len(cuts))
+    return res
+
+
+def _cut_candidates(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, exc, opts, limit: int = 3) -> list:
+    """Where to cut the vertex graph so that a loop of the band graph (contact) opens.
+
+    Each candidate is ``(cross-section length, mask of the edges to remove, where)``:
+    the crossing between two consecutive band patches of a loop with the
+    shortest total edge length (the loop's thinnest place), thinnest first.
+    The loop is the one the refusal named (``exc.loop``) or, for another
+    refusal, the longest loops of the band graph from the farthest vertex.
+    """
+    import networkx as nx
+
+    loops = []
+    if getattr(exc, "loop", None) is not None and len(exc.loop) == 3:
+        G, cyc, comp = exc.loop
+        loops.append((G, cyc, comp))
+    elif m.genus > 0:
+        v, areas = m.v, m.areas
+        centroid = (v * areas[:, None]).sum(0) / areas.sum()
+        d_s0 = geo.compute_distance(int(np.argmin(np.linalg.norm(v - centroid, axis=1))))
+        d0 = geo.compute_distance(int(np.argmax(np.where(np.isfinite(d_s0), d_s0, -1.0))))
+        d0 = np.where(np.isfinite(d0), d0, 0.0)
+        width = max(d0.max() / opts.n_bands, m.width_floor)
+        G, comp = geodesic_band_graph(v, edges, areas, d0, width)
+        cycles = []
+        for cyc in nx.cycle_basis(G):
+            span = max(G.nodes[u]["band"] for u in cyc) - min(G.nodes[u]["band"] for u in cyc)
+            if span >= 2:
+                cycles.append((span, cyc))
+        cycles.sort(key=lambda c: -c[0])
+        loops += [(G, cyc, comp) for _, cyc in cycles[:limit]]
+    lengths = geo.edge_lengths if len(geo.edge_lengths) == len(edges) else np.linalg.norm(
+        m.v[edges[:, 0]] - m.v[edges[:, 1]], axis=1)
+    out = []
+    for G, cyc, comp in loops:
+        node_of = np.full(int(comp.max()) + 1, -1, np.int64)
+        for u in G.nodes:
+            for c in G.nodes[u]["members"]:
+                node_of[c] = u
+        n0, n1 = node_of[comp[edges[:, 0]]], node_of[comp[edges[:, 1]]]
+        cands = []
+        ring = list(cyc) + [cyc[0]]
+        for a, b in zip(ring, ring[1:]):
+            mask = ((n0 == a) & (n1 == b)) | ((n0 == b) & (n1 == a))
+            if mask.any():
+                where = 0.5 * (G.nodes[a]["position"] + G.nodes[b]["position"])
+                cands.append((float(lengths[mask].sum()), mask, where))
+        cands.sort(key=lambda c: c[0])
+        out += cands[:limit]
+    return out
+
+
+def _through_contact(m: _Mesh, P: dict, opts, first_exc) -> InitialisationResult:
+    """Cut the loops of contact at their thinnest places and fit again; the best-scored fit."""
+    from collections import deque
+
+    old_index = np.flatnonzero(m.keep)
+    queue = deque([((), m.geo, m.edges, first_exc)])
+    best, tried, reasons = None, 0, [first_exc.reason]
+    while queue and tried < opts.max_attempts:
+        cut_masks, geo, edges, exc = queue.popleft()
+        for length, mask, where in _cut_candidates(m, geo, edges, exc, opts):
+            if tried >= opts.max_attempts:
+                break
+            tried += 1
+            removed = edges[mask]
+            kept = edges[~mask]
+            g2 = GeodesicSolver(m.v, edges=kept)
+            masks = cut_masks + (removed,)
+            cut_vertices = np.unique(np.concatenate([c.ravel() for c in masks]))
+            try:
+                res, diag = _fit(m, g2, kept, P, opts, cut_vertices=cut_vertices)
+            except SkeletonInitialisationError as exc2:
+                reasons.append(exc2.reason)
+                if len(masks) < opts.max_cuts and exc2.reason != "too_small":
+                    queue.append((masks, g2, kept, exc2))
+                continue
+            actions = [f"cut {len(c)} mesh edges across a loop of the band graph (contact) at its thinnest place, "
+                       f"near {np.round(m.v[c].mean(axis=(0, 1)), 4).tolist()}" for c in masks]
+            res = _finish(res, diag, opts, actions, [old_index[c] for c in masks])
+            log.debug("initialise_skeleton through contact: attempt %d, %d cut(s): score %.3f", tried, len(masks), res.score)
+            if best is None or res.score > best.score:
+                best = res
+    if best is None:
+        _refuse(first_exc.reason, f"{first_exc.detail}; through contact: {tried} cut(s) tried, none gave a skeleton "
+                f"(refusals: {', '.join(reasons[1:]) or 'no loop to cut'})")
+    return best
+
+
+def initialise_skeleton(vertices, faces, *, options=None, **keywords) -> InitialisationResult:
+    """Fit the 20-joint skeleton to one frame from geodesic bands.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+        Mesh vertices, any unit, any orientation.
+    faces : (m, 3) array_like of int
+        Triangles. Only the largest connected component is used.
+    options : InitialisationOptions, optional
+        The knobs (:class:`~meshlab_filters.skeleton.options.InitialisationOptions`);
+        the defaults when omitted.
+    **keywords
+        Fields of :class:`~meshlab_filters.skeleton.options.InitialisationOptions`
+        overriding ``options``:
+
+        - ``n_bands`` (40): geodesic-distance bands between the seed ring and
+          the farthest vertex (the band width is never below ``min_band_width``
+          mean edge lengths);
+        - ``min_band_width`` (2.0): smallest band width, in mean edge lengths,
+          so that each band is a connected ring of the mesh;
+        - ``prune_fraction`` (0.1): leaf branches shorter than this fraction of
+          the largest geodesic distance from the seed (fingers, heels, bumps)
+          are pruned;
+        - ``extremity_fraction`` (0.35): a leaf whose tip is nearer the seed
+          than this fraction of the largest distance is a bump or phantom hull
+          volume, not an extremity;
+        - ``loop_tolerance`` (3): loops of the band graph spanning at most this
+          many bands are noise and contracted; a longer loop refuses the frame
+          (reason ``"loop"``) unless ``through_contact``;
+        - ``seed_fraction`` (0.33): position of the central cross-section along
+          the geodesic head → foot distance (fraction from the head);
+        - ``max_limb_radius`` (0.08): largest RMS radius of the level set at a
+          wrist, elbow, knee or ankle, as a fraction of the body height; a wider
+          one means the limb touches something (reason ``"fused_limbs"``);
+        - ``proportions`` (None): overrides of :data:`VITRUVIAN_PROPORTIONS`;
+        - ``through_contact`` (False): instead of refusing a frame whose limbs
+          touch, cut the mesh's vertex graph across a loop of the band graph at
+          its thinnest place (the shortest crossing between two band patches:
+          a wrist whose hand lies on the chest, the contact of two knees) and
+          fit again, up to ``max_cuts`` cuts and ``max_attempts`` fits, keeping
+          the best-scored; a limb whose tip is then at a cut gets its length from
+          the other side's.
+
+    Returns
+    -------
+    InitialisationResult
+        The skeleton, the unstructured graph, the extremities, the band
+        parameters, the well-definedness ``score`` (with its ``score_terms``)
+        and the ``actions`` taken through contact (empty on a well-defined frame).
+
+    Raises
+    ------
+    InvalidMeshError
+        Bad arrays.
+    InvalidParameterError
+        An option out of its range (``n_bands < 8``, an unknown proportion, ...).
+    TypeError
+        A keyword that names no option.
+    SkeletonInitialisationError
+        The frame does not allow an answer (even through contact, when asked);
+        ``exc.reason`` names why (``"too_small"``, ``"extremity_count"``,
+        ``"loop"``, ``"ambiguous_extremities"``, ``"fused_limbs"``,
+        ``"facing_direction"``, ``"proportions"``; see the module docstring).
+
+    Notes
+    -----
+    Left/right convention: ``left = up × facing`` with up = pelvis → neck and
+    facing = the chest normal oriented towards the toes (see the module
+    docstring). Nothing depends on the mesh's axes or unit.
+
+    The well-definedness score ranks frames for the choice of the initial frame
+    (:func:`meshlab_filters.tracking.choose_initial_frame.choose_initial_frame`):
+    it is the geometric mean of terms in [0, 1] (head clearly shorter than the arms, feet
+    clearly pointing to one side, limbs one limb wide, symmetric limb lengths,
+    no handle in the mesh) halved for each cut made through contact.
+
+    References
+    ----------
+    .. [1] N. S. Lee, thesis (2008), sections 3.2 and 4.1.
+    .. [2] R. Tadano et al., ICME 2007 (geodesic-distance skeleton extraction).
+    """
+    import time
+
+    from meshlab_filters.skeleton.options import InitialisationOptions
+
+    t0 = time.perf_counter()
+    opts = InitialisationOptions.from_keywords(options, **keywords)
+    P = dict(VITRUVIAN_PROPORTIONS)
+    if opts.proportions:
+        unknown = set(opts.proportions) - set(P)
+        if unknown:
+            raise InvalidParameterError(f"unknown proportion(s) {sorted(unknown)}; expected some of {sorted(P)}")
+        P.update(opts.proportions)
+    m = _prepare(vertices, faces, opts.min_band_width)
+    t_graph = time.perf_counter() - t0
+    try:
+        res, diag = _fit(m, m.geo, m.edges, P, opts)
+        res = _finish(res, diag, opts, [], [])
+    except SkeletonInitialisationError as exc:
+        if not opts.through_contact or exc.reason == "too_small":
+            raise
+        log.info("initialise_skeleton: %s; trying through contact", exc.reason)
+        res = _through_contact(m, P, opts, exc)
+    res.timings = {"graph": t_graph, **{k: t_graph + t for k, t in res.timings.items()},
+                   "total": time.perf_counter() - t0}
+    log.debug("initialise_skeleton timings: %s", res.timings)
+    return res

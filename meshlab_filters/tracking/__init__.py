@@ -5,6 +5,8 @@
   function is ``track_frame.track_frame`` (the name here is the module);
 - :mod:`~.confidence`: :func:`part_confidence`, per part a trust in [0, 1] from
   signals that need no ground truth;
+- :mod:`~.choose_initial_frame`: the best-defined frame of a sequence to
+  initialise on (the function is ``choose_initial_frame.choose_initial_frame``);
 - :mod:`~.options`: :class:`TrackingOptions` (it holds the segmentation and
   realignment options).
 
@@ -17,6 +19,8 @@ from meshlab_filters._lazy import lazy_exports
 
 __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     "track_frame": "track_frame",
+    "choose_initial_frame": "choose_initial_frame",
+    **dict.fromkeys(["InitialFrameChoice", "candidate_frames"], "choose_initial_frame"),
     "TrackingOptions": "options",
     **dict.fromkeys(["FrameTrackingResult", "SequenceTracker", "fused_extremities"], "track_frame"),
     **dict.fromkeys(["part_confidence", "PartConfidence", "ConfidenceOptions"], "confidence"),

@@ -1,0 +1,245 @@
+"""Choose the frame a sequence is initialised on: the best-defined one (issue 18, item 4).
+
+Tracking without a given skeleton starts from an automatic initialisation
+(:func:`~meshlab_filters.skeleton.initialise_from_geodesic_bands.initialise_skeleton`,
+thesis 4.1), which needs a *well-defined* frame: five extremities apart, no
+loop of contact, feet that tell front from back. The first frame of a
+capture often is not (a hand on the chest, hands clasped, a crouch). So a
+subsample of the sequence's frames is tried (cheap: every ``step``-th frame,
+at most ``max_candidates``), each fitted skeleton is scored by its
+well-definedness (:attr:`~meshlab_filters.skeleton.initialise_from_geodesic_bands.InitialisationResult.score`),
+and the best-scored frame is returned with its skeleton. The tracker then runs
+forwards and backwards from it.
+
+When no candidate is well defined, the candidates are fitted again *through
+contact* (the band graph's loop cut at its thinnest place,
+``through_contact=True``), and the best of those is returned; only when that
+fails too is the sequence refused.
+
+Arrays only, no pymeshlab: frames come from a loader callable ``k -> (vertices, faces)``.
+
+References
+----------
+.. [1] N. S. Lee, "Structural and Temporal Analysis for Time-Varying-Meshes",
+   Master's thesis, University of Tokyo, 2008, section 4.1 (initialisation from
+   one well-defined frame).
+.. [2] R. Tadano, T. Yamasaki, K. Aizawa, ICME 2007 (geodesic-distance skeleton fitting).
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from meshlab_filters.errors import InvalidParameterError, MeshlabFiltersError, SkeletonInitialisationError
+
+__all__ = ["choose_initial_frame", "InitialFrameChoice", "candidate_frames"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(eq=False, repr=False)
+class InitialFrameChoice:
+    """Outcome of :func:`choose_initial_frame`.
+
+    Attributes
+    ----------
+    index : int
+        The chosen frame (0-based, as given to the loader).
+    result : InitialisationResult
+        Its initialisation (skeleton, score, actions taken through contact).
+    scores : dict of int to float or None
+        Well-definedness of every frame tried (None: refused); when a frame was
+        tried both plainly and through contact, the better of the two.
+    reasons : dict of int to str
+        For every frame that was refused (or could not be loaded), why.
+    through_contact : bool
+        True when no candidate was well defined and the chosen frame's skeleton
+        was fitted through contact.
+    candidates : list of int
+        The frames tried, in order.
+    """
+
+    index: int
+    result: object
+    scores: dict = field(default_factory=dict)
+    reasons: dict = field(default_factory=dict)
+    through_contact: bool = False
+    candidates: list = field(default_factory=list)
+
+    @property
+    def skeleton(self):
+        """The chosen frame's skeleton."""
+        return self.result.skeleton
+
+    @property
+    def score(self) -> float:
+        """The chosen frame's well-definedness."""
+        return self.result.score
+
+    def record(self) -> dict:
+        """JSON values: chosen frame, its score and actions, every candidate's score or refusal."""
+        return {"index": int(self.index), "score": round(float(self.score), 4),
+                "through_contact": bool(self.through_contact), "actions": list(self.result.actions),
+                "candidates": [int(k) for k in self.candidates],
+                "scores": {str(k): (None if s is None else round(float(s), 4)) for k, s in self.scores.items()},
+                "reasons": {str(k): r for k, r in self.reasons.items()}}
+
+    def __repr__(self) -> str:
+        ok = sum(s is not None for s in self.scores.values())
+        return (f"<InitialFrameChoice frame {self.index}, score {self.score:.2f}"
+                f"{' (through contact)' if self.through_contact else ''}; {ok} of {len(self.scores)} candidates "
+                f"initialised>")
+
+
+def candidate_frames(n_frames: int, *, step: int = 5, max_candidates: int = 10) -> list[int]:
+    """The frames :func:`choose_initial_frame` tries: 0, step, 2·step, ... (0-based), at most ``max_candidates``.
+
+    When the sequence holds more than ``max_candidates × step`` frames, the
+    candidates are spread evenly over all of it instead (first and last
+    included), so that a long capture is sampled end to end.
+
+    Parameters
+    ----------
+    n_frames : int
+        Frames in the sequence (>= 1).
+    step : int
+        Spacing of the candidates (>= 1).
+    max_candidates : int
+        Largest number of candidates (>= 1).
+
+    Returns
+    -------
+    list of int
+        Increasing frame indices, the first always 0.
+
+    Examples
+    --------
+    >>> candidate_frames(12, step=5)
+    [0, 5, 10]
+    >>> candidate_frames(1000, step=5, max_candidates=4)
+    [0, 333, 666, 999]
+    """
+    for name, value, low in (("n_frames", n_frames, 1), ("step", step, 1), ("max_candidates", max_candidates, 1)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise InvalidParameterError(f"{name}: expected an integer >= {low}, got {value!r}")
+    regular = list(range(0, int(n_frames), int(step)))
+    if len(regular) <= max_candidates:
+        return regular
+    if max_candidates == 1:
+        return [0]
+    return sorted({int(round(x)) for x in np.linspace(0, n_frames - 1, int(max_candidates))})
+
+
+def choose_initial_frame(load_frame, n_frames: int, *, step: int = 5, max_candidates: int = 10,
+                         candidates=None, options=None, through_contact: bool = True,
+                         **keywords) -> InitialFrameChoice:
+    """Initialise the skeleton on the best-defined of a subsample of a sequence's frames.
+
+    Parameters
+    ----------
+    load_frame : callable
+        ``load_frame(k) -> (vertices, faces)`` for a frame index ``k`` in
+        ``0 ... n_frames - 1``: (n, 3) float and (m, 3) int arrays (or a mesh
+        object with ``vertices`` and ``faces`` attributes).
+    n_frames : int
+        Frames in the sequence (>= 1).
+    step, max_candidates : int
+        The candidates (:func:`candidate_frames`), unless ``candidates`` is given.
+    candidates : sequence of int, optional
+        The frames to try, instead of the regular subsample.
+    options : InitialisationOptions, optional
+        Options of the initialisation (``through_contact`` is set by this function).
+    through_contact : bool
+        When no candidate is well defined, fit the candidates again through
+        contact (``InitialisationOptions.through_contact``) before refusing.
+    **keywords
+        Other fields of :class:`~meshlab_filters.skeleton.options.InitialisationOptions`.
+
+    Returns
+    -------
+    InitialFrameChoice
+        The chosen frame (highest well-definedness score; ties go to the
+        earlier frame), its initialisation, and the score or refusal of every
+        frame tried.
+
+    Raises
+    ------
+    InvalidParameterError
+        ``load_frame`` not callable, ``n_frames``/``step``/``max_candidates``
+        not positive integers, or a candidate outside the sequence.
+    SkeletonInitialisationError
+        No candidate could be initialised, even through contact (reason
+        ``"no_initial_frame"``; the message lists every candidate's reason).
+
+    Notes
+    -----
+    Each candidate costs one initialisation (about 0.1–0.3 s at 30,000 vertices)
+    plus its loading; through contact, up to ``max_attempts`` fits more for the
+    frames that need it. The score is that of
+    :func:`~meshlab_filters.skeleton.initialise_from_geodesic_bands.initialise_skeleton`
+    (halved per cut), so a frame fitted without any cut wins over one that needed a cut.
+
+    References
+    ----------
+    .. [1] N. S. Lee, thesis (2008), section 4.1.
+    """
+    from meshlab_filters.skeleton.initialise_from_geodesic_bands import initialise_skeleton
+    from meshlab_filters.skeleton.options import InitialisationOptions
+
+    if not callable(load_frame):
+        raise InvalidParameterError(f"load_frame: expected a callable k -> (vertices, faces), got "
+                                    f"{type(load_frame).__name__}")
+    if candidates is None:
+        cands = candidate_frames(n_frames, step=step, max_candidates=max_candidates)
+    else:
+        candidate_frames(n_frames)  # checks n_frames
+        cands = [int(k) for k in candidates]
+        bad = [k for k in cands if not 0 <= k < n_frames]
+        if not cands or bad:
+            raise InvalidParameterError(f"candidates: expected frame indices in 0 ... {n_frames - 1}, got "
+                                        f"{list(candidates)!r}")
+    opts = InitialisationOptions.from_keywords(options, **keywords)
+    plain = opts.replace(through_contact=False)
+    meshes, scores, reasons, results = {}, {}, {}, {}
+    for k in cands:
+        try:
+            mesh = load_frame(k)
+            v, f = (mesh.vertices, mesh.faces) if hasattr(mesh, "vertices") else mesh
+        except (OSError, MeshlabFiltersError, ValueError) as exc:
+            scores[k], reasons[k] = None, f"not loaded: {exc}"
+            log.warning("choose_initial_frame: frame %d not loaded: %s", k, exc)
+            continue
+        try:
+            res = initialise_skeleton(v, f, options=plain)
+        except SkeletonInitialisationError as exc:
+            scores[k], reasons[k] = None, getattr(exc, "reason", "refused")
+            meshes[k] = (v, f)
+            continue
+        scores[k], results[k] = res.score, res
+    contact = False
+    if not results and through_contact:
+        contact = True
+        log.info("choose_initial_frame: no well-defined frame among %s; trying through contact", cands)
+        for k, (v, f) in meshes.items():
+            try:
+                res = initialise_skeleton(v, f, options=opts.replace(through_contact=True))
+            except SkeletonInitialisationError as exc:
+                reasons[k] = f"{reasons[k]}; through contact: {getattr(exc, 'reason', 'refused')}"
+                continue
+            scores[k], results[k] = res.score, res
+            reasons.pop(k, None)
+    if not results:
+        exc = SkeletonInitialisationError(
+            "cannot initialise the skeleton (no_initial_frame): no frame of "
+            + ", ".join(str(k) for k in cands) + " could be initialised"
+            + (" (even through contact)" if through_contact else "") + ": "
+            + "; ".join(f"frame {k}: {r}" for k, r in reasons.items()) + "; pass a skeleton JSON file instead")
+        exc.reason = "no_initial_frame"
+        raise exc
+    best = max(results, key=lambda k: (results[k].score, -k))
+    log.info("choose_initial_frame: frame %d (score %.2f%s) of %d candidates (%d initialised)", best,
+             results[best].score, ", through contact" if contact else "", len(cands), len(results))
+    return InitialFrameChoice(index=best, result=results[best], scores=scores, reasons=reasons,
+                              through_contact=contact, candidates=cands)
