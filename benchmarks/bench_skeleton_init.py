@@ -186,10 +186,11 @@ def contact(bodies, vertices, mocap: Path, cache: Path | None, json_out: Path | 
     """Every frame: plain initialisation (before) and through contact (after); the chooser's pick."""
     from meshlab_filters.tracking.choose_initial_frame import choose_initial_frame
 
-    rows = ["| sequence | body | frames | before: answered | before: within limits | after: answered | "
+    rows = ["| sequence | body | frames | before: frame 1 (MPJPE % / worst %) | before: answered | before: within limits "
+            "| after: answered | "
             "after: within limits | after: through contact (within limits) | after: MPJPE % mean / worst frame "
             "| after: L/R errors | chooser: frame (score) | chooser: MPJPE % / worst joint % | chooser: s |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     records = []
     tot = dict(n=0, b_ok=0, b_good=0, a_ok=0, a_good=0)
     for seq in contact_sequences(bodies):
@@ -236,7 +237,10 @@ def contact(bodies, vertices, mocap: Path, cache: Path | None, json_out: Path | 
               if answered else "–")
         lr = sum(a["lr_errors"] > 0 for a in answered)
         what = f"{clip} {start:g} s" if clip else "touch"
-        rows.append(f"| {name} ({what}{', z up mm' if up == 'z' else ''}) | {body} | {n} | {b_ok} | {b_good} | {a_ok} "
+        f1 = per[0]["before"]
+        first = (f"{100 * f1['mpjpe']:.1f} / {100 * f1['worst']:.1f}{'' if f1['good'] else ' (wrong)'}" if f1["ok"]
+                 else f"refused: `{f1['reason']}`")
+        rows.append(f"| {name} ({what}{', z up mm' if up == 'z' else ''}) | {body} | {n} | {first} | {b_ok} | {b_good} | {a_ok} "
                     f"| {a_good} | {contact_n} ({contact_good}) | {mp} | {lr} | {chooser[0]} | {chooser[1]} "
                     f"| {t_ch:.1f} |")
         print(rows[-1], file=sys.stderr, flush=True)

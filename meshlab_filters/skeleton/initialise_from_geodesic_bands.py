@@ -117,6 +117,10 @@ VITRUVIAN_PROPORTIONS = {
     # torso beside it); the hip is the level-set centre itself
     "shoulder_axis": 0.70, "hip_axis": 1.075,
     "chest": 0.32,
+    # one arm's span (tip to sternum) is its tip -> head-top geodesic minus this
+    # fraction of S_head (median 0.34, quartiles 0.30-0.38 on well-defined frames
+    # of both bodies): used when the other arm lies along the body
+    "arm_from_head": 0.34,
     "spine_behind_centre": 0.012,  # neck and chest sit behind the cross-section centre (fraction of H)
     "pelvis_above_hips": 0.017,   # fraction of the height
     "height_per_head_foot": 1.11,  # geodesic head tip -> toe tip / height
@@ -182,8 +186,9 @@ class InitialisationResult:
         alike), ``genus`` (1 / (1 + genus of the mesh): loops made by contact).
     actions : list of str
         What was done beyond the plain method, in words (empty for a
-        well-defined frame): the cuts through contact, and the limbs whose
-        length was taken from the other side because a cut shortened them.
+        well-defined frame): the cuts through contact, the limbs whose length
+        was taken from the other side because a cut shortened them, and an arm
+        lying along the body placed from the free one.
     cuts : list of (k, 2) ndarray of int64
         Mesh edges (input vertex indices) removed from the vertex graph by each cut.
     """
@@ -442,6 +447,46 @@ def _classify(G, leaves, tip_vertices, tip_dist, diagnostics=None):
     return head, ha, hb, fa, fb
 
 
+def _classify_one_arm(G, leaves, tip_vertices, tip_dist, diagnostics=None):
+    """Four extremities (one arm lying along the body): (head, hand, foot_a, foot_b) indices into ``leaves``.
+
+    The feet are the pair cut off from the other two by the longest internal
+    path (as in :func:`_classify`); of the other two, the head's branch off the
+    path to the feet must be clearly the shorter.
+    """
+    import networkx as nx
+
+    best = None
+    for i, j in combinations(range(4), 2):
+        rest = [k for k in range(4) if k not in (i, j)]
+        pa = set(nx.shortest_path(G, leaves[i], leaves[j], weight="length"))
+        pr = set(nx.shortest_path(G, leaves[rest[0]], leaves[rest[1]], weight="length"))
+        if pa & pr:
+            continue
+        p = nx.shortest_path(G, leaves[i], leaves[rest[0]], weight="length")
+        a = max(k for k, u in enumerate(p) if u in pa)
+        b = min(k for k, u in enumerate(p) if u in pr)
+        bridge = sum(G.edges[p[k], p[k + 1]]["length"] for k in range(a, b))
+        if best is None or bridge > best[0]:
+            best = (bridge, (i, j), rest)
+    if best is None or best[0] <= 0:
+        _refuse("ambiguous_extremities", "the graph has no torso: no path separates two extremities (feet) from the other two")
+    (fa, fb), (u, w) = best[1], best[2]
+
+    def branch(c, o):  # c's branch off the path from o to the nearer foot
+        foot = fa if tip_dist[o][tip_vertices[fa]] < tip_dist[o][tip_vertices[fb]] else fb
+        return 0.5 * (tip_dist[c][tip_vertices[o]] + tip_dist[c][tip_vertices[foot]] - tip_dist[o][tip_vertices[foot]])
+
+    bu, bw = branch(u, w), branch(w, u)
+    head, hand = (u, w) if bu < bw else (w, u)
+    ratio = min(bu, bw) / max(bu, bw) if max(bu, bw) > 0 else np.inf
+    if diagnostics is not None:
+        diagnostics["head_ratio"] = float(ratio)
+    if not ratio < 0.8:
+        _refuse("ambiguous_extremities", f"head and hand cannot be told apart: branches {bu:.4g} and {bw:.4g}")
+    return head, hand, fa, fb
+
+
 def _unit(v):
     n = np.linalg.norm(v)
     return v / n if n > 0 else v
@@ -493,13 +538,20 @@ def _prepare(vertices, faces, min_band_width) -> _Mesh:
                  ignored=ignored)
 
 
-def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_vertices=None):
+def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_vertices=None, missing_arm=False,
+         five_first=False):
     """The method on the vertex graph ``edges`` (all of the mesh's, or some cut away); returns (result, diagnostics).
 
     ``cut_vertices`` (vertices at the cuts made through contact): a limb whose
     tip lies at a cut was shortened by it; its length is then taken from the
-    limb on the other side.
+    limb on the other side. ``missing_arm``: the frame has four extremities, one
+    arm lying along the body; the head, the free arm and the legs are fitted
+    first, and the fused arm is given the free arm's bone lengths, its shoulder
+    mirrored across the body's midplane, hanging along the torso's side; with
+    ``five_first`` the five extremities of the first pass are also accepted (the
+    fused hand is then the one the central cross-section does not find again).
     """
+    n_ext = 4 if missing_arm else 5
     import time
 
     t0 = time.perf_counter()
@@ -532,21 +584,26 @@ def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_ve
         width1 = max(d0.max() / n_bands, width_floor)
         G1, root1, leaves1, _ = _tree_graph(v, edges, areas, d0, width1, first_tip, loop_tolerance,
                                             0.5 * prune_fraction * d0.max(), genus, extremity_fraction * d0.max(),
-                                            d_cut, 4)
+                                            d_cut, n_ext - 1)
         G1.nodes[root1]["far_vertex"] = first_tip
         leaves1 = [root1] + leaves1
         attempts.append([np.round(v[G1.nodes[u]["far_vertex"]], 4).tolist() for u in leaves1])
-        if len(leaves1) == 5:
+        if len(leaves1) == n_ext or (five_first and len(leaves1) == 5):
             break
         first_tip = int(np.argmax(d0))
     else:
-        _refuse("extremity_count", f"found {len(attempts[0])} extremities, expected 5 (head, two hands, two feet); "
+        _refuse("extremity_count", f"found {len(attempts[0])} extremities, expected {n_ext} (head, "
+                f"{'one hand' if missing_arm else 'two hands'}, two feet); "
                 f"tips at {attempts[0]} (and {len(attempts[1])} from the other end of the body: {attempts[1]})")
     tips = [G1.nodes[u]["far_vertex"] for u in leaves1]
     tip_dist = geo.compute_distance_per_source(tips)
     if not np.isfinite(tip_dist).all():
         tip_dist = np.where(np.isfinite(tip_dist), tip_dist, np.nanmax(np.where(np.isfinite(tip_dist), tip_dist, np.nan)))
-    head_i, ha, hb, fa, fb = _classify(G1, leaves1, tips, tip_dist, diag)
+    if len(leaves1) == 4:
+        head_i, ha, fa, fb = _classify_one_arm(G1, leaves1, tips, tip_dist, diag)
+        hb = None
+    else:
+        head_i, ha, hb, fa, fb = _classify(G1, leaves1, tips, tip_dist, diag)
     timings["pass1"] = time.perf_counter() - t0
 
     # -- pass 2: central cross-section ring, then the final band graph --------
@@ -568,11 +625,15 @@ def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_ve
         d = np.where(np.isfinite(d), d, np.nanmax(np.where(np.isfinite(d), d, np.nan)))
     width = max(d.max() / n_bands, width_floor)
     G, root, leaves, n_pruned = _tree_graph(v, edges, areas, d, width, int(ring[0]), loop_tolerance,
-                                            prune_fraction * d.max(), genus, extremity_fraction * d.max(), d_cut, 5)
-    if len(leaves) != 5:
+                                            prune_fraction * d.max(), genus, extremity_fraction * d.max(), d_cut,
+                                            n_ext)
+    if len(leaves) == 5 and hb is not None:
+        missing_arm, n_ext = False, 5  # both arms after all
+    if len(leaves) != n_ext or (n_ext == 5 and hb is None):
         pos = [np.round(v[G.nodes[u]["far_vertex"]], 4).tolist() for u in leaves]
-        _refuse("extremity_count", f"found {len(leaves)} extremities from the central cross-section, expected 5; tips at {pos}")
-    order = [head_i, ha, hb, fa, fb]
+        _refuse("extremity_count", f"found {len(leaves)} extremities from the central cross-section, expected {n_ext}; "
+                f"tips at {pos}")
+    order = [k for k in (head_i, ha, hb, fa, fb) if k is not None]
     # name the final leaves by the nearest pass-1 tip (geodesic)
     names = {}
     for u in leaves:
@@ -582,13 +643,24 @@ def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_ve
             _refuse("ambiguous_extremities", "two branches of the final graph end at the same extremity")
         names[u] = k
     by_role = {order[k]: u for u, k in names.items()}  # pass-1 index -> final leaf
+    if hb is not None and missing_arm:
+        # five extremities in pass 1, four from the central cross-section: the hand not found
+        # again lies along the body
+        lost = [k for k in (head_i, ha, hb, fa, fb) if k not in by_role]
+        if lost not in ([ha], [hb]):
+            _refuse("extremity_count", "the extremity lost from the central cross-section is not a hand")
+        if lost == [ha]:
+            ha = hb
+        hb = None
+        order = [head_i, ha, fa, fb]
+        names = {u: order.index(o) for u, o in ((u, [k for k in by_role if by_role[k] == u][0]) for u in leaves)}
     timings["pass2"] = time.perf_counter() - t0
 
     # the tips of the final graph's leaves (farthest from the central ring)
     # are the limbs' axial ends; re-measure from those that moved
-    moved = [k for k in range(5) if G.nodes[by_role[k]]["far_vertex"] != tips[k]]
+    moved = [k for k in by_role if G.nodes[by_role[k]]["far_vertex"] != tips[k]]
     if moved:
-        tips = [G.nodes[by_role[k]]["far_vertex"] for k in range(5)]
+        tips = [G.nodes[by_role[k]]["far_vertex"] if k in by_role else tips[k] for k in range(len(tips))]
         tip_dist = tip_dist.copy()
         tip_dist[moved] = geo.compute_distance_per_source([tips[k] for k in moved])
         if not np.isfinite(tip_dist).all():
@@ -600,10 +672,10 @@ def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_ve
     # a cut across a limb (at the wrist of a hand lying on the chest) leaves
     # that limb's tip at the cut: its missing length is the difference of the
     # two sides' tip -> head-tip distances (symmetric limb lengths)
-    offset = dict.fromkeys(range(5), 0.0)
+    offset = dict.fromkeys(range(len(tips)), 0.0)
     shortened = []
     if d_cut is not None:
-        for a, b in ((ha, hb), (fa, fb)):
+        for a, b in ((ha, hb), (fa, fb)) if not missing_arm else ((fa, fb),):
             at_cut = [d_cut[tips[k]] <= 2.0 * width for k in (a, b)]
             if at_cut[0] != at_cut[1]:
                 short, other = (a, b) if at_cut[0] else (b, a)
@@ -615,10 +687,13 @@ def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_ve
             L_hf = float(tip_dist[head_i][tips[fb if fa in shortened else fa]])
 
     # -- fit the structured skeleton ----------------------------------------
-    tip_v = {k: tips[k] for k in (head_i, ha, hb, fa, fb)}
+    tip_v = {k: tips[k] for k in order}
     L_ff = float(tip_dist[fa][tips[fb]]) + offset[fa] + offset[fb]
-    L_hh = float(tip_dist[ha][tips[hb]]) + offset[ha] + offset[hb]
-    span = {"arm": 0.5 * L_hh, "leg": 0.5 * L_ff, "head": L_hf - 0.5 * L_ff}
+    span = {"leg": 0.5 * L_ff, "head": L_hf - 0.5 * L_ff}
+    if missing_arm:  # tip -> sternum from the hand -> head-top distance
+        span["arm"] = float(tip_dist[ha][tips[head_i]]) - P["arm_from_head"] * span["head"]
+    else:
+        span["arm"] = 0.5 * (float(tip_dist[ha][tips[hb]]) + offset[ha] + offset[hb])
     H = 0.5 * (L_hf / P["height_per_head_foot"] + L_ff / P["height_per_foot_foot"])
     if not (0.3 * H < span["head"] < 0.9 * H and 0.25 * H < span["arm"] < 0.8 * H):
         _refuse("proportions", f"the geodesic spans (head {span['head']:.4g}, arm {span['arm']:.4g}, leg {span['leg']:.4g}) "
@@ -657,12 +732,17 @@ def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_ve
 
     arm_names = ("hand_tip", "wrist", "elbow", "shoulder")
     leg_names = ("toe", "ankle", "knee", "hip")
-    arms = [limb(ha, hb, arm_names, "arm"), limb(hb, ha, arm_names, "arm")]
+    if missing_arm:
+        arms = [limb(ha, None, arm_names, "arm")]
+    else:
+        arms = [limb(ha, hb, arm_names, "arm"), limb(hb, ha, arm_names, "arm")]
     legs = [limb(fa, fb, leg_names, "leg"), limb(fb, fa, leg_names, "leg")]
     # limbs apart: the level set at a mid-limb joint is one limb's cross-section
     limb_radii = {}
     for k, which, mid_joints in ((ha, "arm", ("wrist", "elbow")), (hb, "arm", ("wrist", "elbow")),
                                  (fa, "leg", ("ankle", "knee")), (fb, "leg", ("ankle", "knee"))):
+        if k is None:
+            continue
         for n in mid_joints:
             if (k, round(P[n] * span[which], 12)) in spread:
                 limb_radii[(k, n)] = spread[(k, round(P[n] * span[which], 12))] / H
@@ -684,7 +764,8 @@ def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_ve
     # -- left / right from the facing direction -------------------------------
     foot_dirs = [lg[0] - lg[1] for lg in legs]  # ankle -> toe
     fwd = np.mean([fd - up * (fd @ up) for fd in foot_dirs], axis=0)
-    shoulder_line = arms[0][3] - arms[1][3]
+    # the chest normal: across the shoulders, or across the hips when an arm is fused
+    shoulder_line = arms[0][3] - arms[1][3] if not missing_arm else legs[0][3] - legs[1][3]
     normal = _unit(np.cross(up, shoulder_line))
     diag["facing_cos"] = float(abs(normal @ _unit(fwd)))
     diag["foot_length"] = float(np.linalg.norm(fwd) / ((P["ankle"] - P["toe"]) * span["leg"]))
@@ -696,7 +777,21 @@ def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_ve
     # the spine runs along the back of the neck and chest
     neck = neck - facing * P["spine_behind_centre"] * H
     chest = chest - facing * P["spine_behind_centre"] * H
-    if (arms[0][3] - arms[1][3]) @ left < 0:
+    if missing_arm:
+        # the fused arm: shoulder mirrored across the midplane (pelvis, neck, facing), the free arm's
+        # bone lengths, hanging along the side of the torso (where an arm fused along its length lies)
+        free = arms[0]
+        mid = 0.5 * (neck + pelvis)
+        sh = free[3] - 2.0 * ((free[3] - mid) @ left) * left
+        bones = [np.linalg.norm(free[i + 1] - free[i]) for i in range(3)]  # tip-wrist, wrist-elbow, elbow-shoulder
+        elbow = sh - up * bones[2]
+        wrist = elbow - up * bones[1]
+        fused = [wrist - up * bones[0], wrist, elbow, sh]
+        on_left = (free[3] - mid) @ left > 0
+        arms = [free, fused] if on_left else [fused, free]
+        ha, hb = (ha, None) if on_left else (None, ha)
+        diag["fused_arm"] = "r" if on_left else "l"
+    elif (arms[0][3] - arms[1][3]) @ left < 0:
         arms = arms[::-1]
         ha, hb = hb, ha
     if (legs[0][3] - legs[1][3]) @ left < 0:
@@ -719,7 +814,8 @@ def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_ve
     except Exception as exc:  # zero-length bone etc.
         _refuse("proportions", f"the fitted skeleton is degenerate: {exc}")
 
-    roles = dict(zip([ha, hb, fa, fb, head_i], ["l_hand_tip", "r_hand_tip", "l_toe", "r_toe", "head_top"]))
+    roles = {k: n for k, n in zip([ha, hb, fa, fb, head_i], ["l_hand_tip", "r_hand_tip", "l_toe", "r_toe", "head_top"])
+             if k is not None}
     diag["shortened"] = [roles[k] for k in shortened]
     for u in G.nodes:
         G.nodes[u]["role"] = ""
@@ -733,7 +829,7 @@ def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_ve
     extremities = {}
     for u, k in names.items():
         extremities[roles[order[k]]] = G.nodes[u]["far_vertex"]
-    extremities = {n: extremities[n] for n in EXTREMITY_NAMES}
+    extremities = {n: extremities[n] for n in EXTREMITY_NAMES if n in extremities}
     timings["total"] = time.perf_counter() - t0
     res = InitialisationResult(
         skeleton=skeleton, graph=G, extremities=extremities,
@@ -832,38 +928,69 @@ def _cut_candidates(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, exc, opts,
 
 
 def _through_contact(m: _Mesh, P: dict, opts, first_exc) -> InitialisationResult:
-    """Cut the loops of contact at their thinnest places and fit again; the best-scored fit."""
+    """Fit a frame whose limbs touch: the best-scored of the fits tried.
+
+    Two ways, combined: cut the loops of contact at their thinnest places
+    (:func:`_cut_candidates`) and fit again; and, when four extremities are
+    found (an arm lying along the body), fit the limbs that are apart first and
+    give the fused arm the free one's lengths (``missing_arm`` of :func:`_fit`).
+    Each cut and the fused arm halve the score.
+    """
     from collections import deque
 
     old_index = np.flatnonzero(m.keep)
-    queue = deque([((), m.geo, m.edges, first_exc)])
     best, tried, reasons = None, 0, [first_exc.reason]
+
+    def attempt(masks, geo, edges, missing_arm, five_first=False):
+        nonlocal best, tried
+        tried += 1
+        cut_vertices = np.unique(np.concatenate([c.ravel() for c in masks])) if masks else None
+        try:
+            res, diag = _fit(m, geo, edges, P, opts, cut_vertices=cut_vertices, missing_arm=missing_arm,
+                             five_first=five_first)
+        except SkeletonInitialisationError as exc:
+            reasons.append(exc.reason + (" (one arm along the body)" if missing_arm else ""))
+            return exc
+        actions = [f"cut {len(c)} mesh edges across a loop of the band graph (contact) at its thinnest place, "
+                   f"near {np.round(m.v[c].mean(axis=(0, 1)), 4).tolist()}" for c in masks]
+        if missing_arm:
+            actions.append(f"{diag['fused_arm']} arm lying along the body (four extremities): head, free arm and legs "
+                           f"fitted first; the {diag['fused_arm']} arm hangs along the torso's side with the free "
+                           f"arm's bone lengths")
+        res = _finish(res, diag, opts, actions, [old_index[c] for c in masks])
+        if missing_arm:
+            res.score *= 0.5
+        log.debug("initialise_skeleton through contact: attempt %d, %d cut(s)%s: score %.3f", tried, len(masks),
+                  ", one arm along the body" if missing_arm else "", res.score)
+        if best is None or res.score > best.score:
+            best = res
+        return None
+
+    def four_found(exc) -> bool:
+        return exc.reason == "extremity_count" and "found 4 extremities" in exc.detail
+
+    if four_found(first_exc):
+        attempt((), m.geo, m.edges, True)
+        if "from the central cross-section" in first_exc.detail:
+            attempt((), m.geo, m.edges, True, True)
+    queue = deque([((), m.geo, m.edges, first_exc)])
     while queue and tried < opts.max_attempts:
         cut_masks, geo, edges, exc = queue.popleft()
         for length, mask, where in _cut_candidates(m, geo, edges, exc, opts):
             if tried >= opts.max_attempts:
                 break
-            tried += 1
-            removed = edges[mask]
             kept = edges[~mask]
             g2 = GeodesicSolver(m.v, edges=kept)
-            masks = cut_masks + (removed,)
-            cut_vertices = np.unique(np.concatenate([c.ravel() for c in masks]))
-            try:
-                res, diag = _fit(m, g2, kept, P, opts, cut_vertices=cut_vertices)
-            except SkeletonInitialisationError as exc2:
-                reasons.append(exc2.reason)
-                if len(masks) < opts.max_cuts and exc2.reason != "too_small":
-                    queue.append((masks, g2, kept, exc2))
+            masks = cut_masks + (edges[mask],)
+            exc2 = attempt(masks, g2, kept, False)
+            if exc2 is None:
                 continue
-            actions = [f"cut {len(c)} mesh edges across a loop of the band graph (contact) at its thinnest place, "
-                       f"near {np.round(m.v[c].mean(axis=(0, 1)), 4).tolist()}" for c in masks]
-            res = _finish(res, diag, opts, actions, [old_index[c] for c in masks])
-            log.debug("initialise_skeleton through contact: attempt %d, %d cut(s): score %.3f", tried, len(masks), res.score)
-            if best is None or res.score > best.score:
-                best = res
+            if four_found(exc2) and tried < opts.max_attempts:
+                attempt(masks, g2, kept, True)
+            if len(masks) < opts.max_cuts and exc2.reason != "too_small":
+                queue.append((masks, g2, kept, exc2))
     if best is None:
-        _refuse(first_exc.reason, f"{first_exc.detail}; through contact: {tried} cut(s) tried, none gave a skeleton "
+        _refuse(first_exc.reason, f"{first_exc.detail}; through contact: {tried} fit(s) tried, none gave a skeleton "
                 f"(refusals: {', '.join(reasons[1:]) or 'no loop to cut'})")
     return best
 
