@@ -38,7 +38,10 @@ Left/right convention
 convention). The body's *up* direction is pelvis → neck of the fitted
 skeleton. The *facing* direction is the chest normal — the normal of the plane
 spanned by the up direction and the shoulder line — oriented towards the
-side the feet point to (ankle → toe). The subject's left is then
+side the feet point to (ankle → toe); when the knees are bent the other way
+(a bent knee lies in front of its hip → ankle line), the knees win: the feet's
+tips were then their heels (a foot raised behind the body); they also decide
+when the feet point nowhere clearly. The subject's left is then
 ``left = up × facing`` (right-handed cross product), whatever the mesh's axes
 or handedness of its coordinate labels; a limb whose shoulder (hip) lies on the
 ``left`` side of the other is the left limb. Frames whose feet do not point
@@ -52,8 +55,8 @@ mesh), ``"extremity_count"`` (not five extremities: limbs fused to the body
 or to each other), ``"loop"`` (a long loop of the band graph on a mesh of
 genus > 0: touching limbs), ``"ambiguous_extremities"`` (head and hands, or
 feet, cannot be told apart by structure and proportions), ``"fused_limbs"``
-(a mid-limb level set is far wider than a limb), ``"facing_direction"`` (the
-feet do not tell front from back), ``"proportions"`` (geodesic lengths not
+(a mid-limb level set is far wider than a limb), ``"facing_direction"`` (neither
+the feet nor the knees tell front from back), ``"proportions"`` (geodesic lengths not
 those of a body). The user can then pass a skeleton JSON file instead
 (:func:`~meshlab_filters.skeleton.read_skeleton`).
 
@@ -117,6 +120,10 @@ VITRUVIAN_PROPORTIONS = {
     # torso beside it); the hip is the level-set centre itself
     "shoulder_axis": 0.70, "hip_axis": 1.075,
     "chest": 0.32,
+    # the knees decide the facing against the feet when their bend (knee off the
+    # hip -> ankle line, both legs, over the legs' length) is at least this
+    "knee_bend_min": 0.01,
+    "knee_bend_alone": 0.03,  # ... and alone when the feet point nowhere clearly
     # one arm's span (tip to sternum) is its tip -> head-top geodesic minus this
     # fraction of S_head (median 0.34, quartiles 0.30-0.38 on well-defined frames
     # of both bodies): used when the other arm lies along the body
@@ -769,10 +776,31 @@ def _fit(m: _Mesh, geo: GeodesicSolver, edges: np.ndarray, P: dict, opts, cut_ve
     normal = _unit(np.cross(up, shoulder_line))
     diag["facing_cos"] = float(abs(normal @ _unit(fwd)))
     diag["foot_length"] = float(np.linalg.norm(fwd) / ((P["ankle"] - P["toe"]) * span["leg"]))
-    if np.linalg.norm(fwd) < 0.25 * (P["ankle"] - P["toe"]) * span["leg"] or abs(normal @ _unit(fwd)) < 0.3:
-        _refuse("facing_direction", "the feet do not point clearly to the front or back of the body, "
-                "so left and right cannot be told")
-    facing = normal if normal @ fwd > 0 else -normal
+    # second opinion, from the knees: a bent knee lies in front of its hip -> ankle
+    # line. Where the feet's tips are their heels (feet pointed, a foot raised
+    # behind, a dance step) the feet point backwards; the knees then say so, and
+    # win when bent enough (on the benchmark's well-defined frames they agree,
+    # cos >= 0.7); they also decide when the feet point nowhere clearly
+    bend = np.zeros(3)
+    for lg in legs:
+        hk, ha_ = lg[2] - lg[3], lg[1] - lg[3]
+        off = hk - ha_ * np.clip((hk @ ha_) / max(ha_ @ ha_, 1e-300), 0.0, 1.0)
+        bend += off - up * (off @ up)
+    leg_len = sum(np.linalg.norm(lg[1] - lg[3]) for lg in legs)
+    diag["knee_bend"] = float(np.linalg.norm(bend) / leg_len) if leg_len > 0 else 0.0
+    feet_unclear = np.linalg.norm(fwd) < 0.25 * (P["ankle"] - P["toe"]) * span["leg"] or abs(normal @ _unit(fwd)) < 0.3
+    if feet_unclear:
+        if diag["knee_bend"] < P["knee_bend_alone"] or abs(normal @ _unit(bend)) < 0.3:
+            _refuse("facing_direction", "neither the feet nor the knees point clearly to the front or back of the "
+                    "body, so left and right cannot be told")
+        facing = normal if normal @ bend > 0 else -normal
+        diag["facing_cos"] = float(abs(normal @ _unit(bend)))
+        diag["facing_from_knees"] = True
+    else:
+        facing = normal if normal @ fwd > 0 else -normal
+        if diag["knee_bend"] >= P["knee_bend_min"] and _unit(bend) @ facing < -0.5:
+            facing = -facing
+            diag["facing_from_knees"] = True
     left = _unit(np.cross(up, facing))
     # the spine runs along the back of the neck and chest
     neck = neck - facing * P["spine_behind_centre"] * H
@@ -855,8 +883,8 @@ def _score_terms(res: InitialisationResult, diag: dict, opts) -> dict:
     return {
         # head's branch / arm's branch: refused at 0.8, about 0.45 on a body standing apart
         "head": clip((0.8 - diag.get("head_ratio", 0.8)) / 0.3),
-        # |chest normal . toe direction|: refused below 0.3
-        "facing": clip((diag.get("facing_cos", 0.3) - 0.3) / 0.5),
+        # |chest normal . toe direction|: refused below 0.3; halved when the knees overruled the feet
+        "facing": clip((diag.get("facing_cos", 0.3) - 0.3) / 0.5) * (0.5 if diag.get("facing_from_knees") else 1.0),
         # widest mid-limb level set: refused above max_limb_radius, about 0.03 H on a limb apart
         "limbs_apart": clip((opts.max_limb_radius - diag.get("limb_radius", 0.0)) / (0.5 * opts.max_limb_radius)),
         # shorter over longer side, 1 when symmetric, 0 at 20 % difference
@@ -869,6 +897,9 @@ def _finish(res: InitialisationResult, diag: dict, opts, actions, cuts) -> Initi
     res.score_terms = _score_terms(res, diag, opts)
     res.actions = list(actions) + [f"{n} limb shortened by the cut: its length taken from the other side"
                                    for n in diag.get("shortened", [])]
+    if diag.get("facing_from_knees"):
+        res.actions.append("facing direction (left/right) from the knees' bend: the feet pointed the other way "
+                           "or nowhere clearly")
     res.cuts = list(cuts)
     # geometric mean: one failed term (an upside-down fit has no symmetric limbs) sinks the frame
     terms = np.maximum(np.array(list(res.score_terms.values())), 0.05)

@@ -134,3 +134,26 @@ def test_options_are_checked_with_expected_and_found():
     o = InitialisationOptions(through_contact=True)
     assert eval(repr(o), {"InitialisationOptions": InitialisationOptions}) == o  # noqa: S307 - our own repr
     assert InitialisationOptions.from_record(o.record()) == o
+
+
+#: both knees bent 90°, feet pointed: the legs' farthest vertices are the heels, so the feet alone point backwards
+KNEES_BENT_FEET_POINTED = {"l_hip_flex": 10.0, "l_knee_flex": 90.0, "l_ankle_flex": -30.0, "r_hip_flex": 10.0,
+                           "r_knee_flex": 90.0, "r_ankle_flex": -30.0, "l_shoulder_abd": 40.0, "r_shoulder_abd": 40.0}
+
+
+@pytest.mark.parametrize("mirrored", [False, True])
+def test_left_and_right_from_the_knees_when_the_feet_point_backwards(mirrored):
+    v, f, gt = posed_frame(tuple(sorted(KNEES_BENT_FEET_POINTED.items())))
+    if mirrored:
+        mirror = np.diag([1.0, 1.0, -1.0])  # front and back exchanged: left and right too
+        swap = [JOINT_INDEX[("r_" + n[2:]) if n.startswith("l_") else ("l_" + n[2:]) if n.startswith("r_") else n]
+                for n in JOINT_NAMES]
+        v, f, gt = v @ mirror, f[:, ::-1], (gt @ mirror)[swap]
+    # the feet alone (knees never consulted) name every paired joint on the wrong side: measured 27 % mean error
+    feet_only = initialise_skeleton(v, f, proportions={"knee_bend_min": 10.0})
+    assert torso_as_one_errors(feet_only.skeleton.joints, gt).mean() > 0.15
+    res = initialise_skeleton(v, f)
+    err = torso_as_one_errors(res.skeleton.joints, gt)
+    assert err.mean() <= 0.04 and err.max() <= 0.10, (err.mean(), err.max())   # measured 2.1 % / 4.8 %
+    _check_left_right(res.skeleton.joints, gt)
+    assert any("knees" in a for a in res.actions) and res.score < feet_only.score
