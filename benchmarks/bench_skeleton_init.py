@@ -211,7 +211,8 @@ def contact(bodies, vertices, mocap: Path, cache: Path | None, json_out: Path | 
                 lr = _lr_errors(res.skeleton.joints, gt)
                 rec[tag] = {"ok": True, "mpjpe": float(err.mean()), "worst": float(err.max()),
                             "worst_joint": JOINT_NAMES[int(err.argmax())], "lr_errors": lr, "score": res.score,
-                            "cuts": len(res.cuts), "seconds": time.perf_counter() - t,
+                            "cuts": len(res.cuts), "seconds": time.perf_counter() - t, "actions": res.actions,
+                            "contact": bool(res.cuts) or any("along the body" in a for a in res.actions),
                             "good": bool(err.mean() <= 0.04 and err.max() <= 0.10 and lr == 0)}
             per.append(rec)
         t = time.perf_counter()
@@ -219,7 +220,8 @@ def contact(bodies, vertices, mocap: Path, cache: Path | None, json_out: Path | 
             ch = choose_initial_frame(lambda k: load(k)[:2], n)
             _, _, gt, h = load(ch.index)
             err = torso_as_one_errors(ch.skeleton.joints, gt, h)
-            chooser = (f"{ch.index + 1} ({ch.score:.2f}{', contact' if ch.through_contact else ''})",
+            chooser = (f"{ch.index + 1} ({ch.score:.2f}{', contact' if ch.through_contact else ''}; "
+                       f"{len(ch.candidates)} tried)",
                        f"{100 * err.mean():.1f} / {100 * err.max():.1f}")
             ch_rec = {"frame": ch.index + 1, "score": ch.score, "mpjpe": float(err.mean()), "worst": float(err.max()),
                       "lr_errors": _lr_errors(ch.skeleton.joints, gt), "through_contact": ch.through_contact}
@@ -230,8 +232,8 @@ def contact(bodies, vertices, mocap: Path, cache: Path | None, json_out: Path | 
         b_good = sum(r["before"].get("good", False) for r in per)
         a_ok = sum(r["after"]["ok"] for r in per)
         a_good = sum(r["after"].get("good", False) for r in per)
-        contact_n = sum(r["after"].get("cuts", 0) > 0 for r in per)
-        contact_good = sum(r["after"].get("cuts", 0) > 0 and r["after"]["good"] for r in per)
+        contact_n = sum(r["after"].get("contact", False) for r in per)
+        contact_good = sum(r["after"].get("contact", False) and r["after"]["good"] for r in per)
         answered = [r["after"] for r in per if r["after"]["ok"]]
         mp = (f"{100 * np.mean([a['mpjpe'] for a in answered]):.1f} / {100 * max(a['mpjpe'] for a in answered):.1f}"
               if answered else "–")

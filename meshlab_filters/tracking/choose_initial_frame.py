@@ -11,10 +11,11 @@ well-definedness (:attr:`~meshlab_filters.skeleton.initialise_from_geodesic_band
 and the best-scored frame is returned with its skeleton. The tracker then runs
 forwards and backwards from it.
 
-When no candidate is well defined, the candidates are fitted again *through
-contact* (the band graph's loop cut at its thinnest place,
-``through_contact=True``), and the best of those is returned; only when that
-fails too is the sequence refused.
+When no candidate is well defined (score below ``good_score``), the frames
+halfway between the candidates are tried too, then the refused ones are fitted
+again *through contact* (the band graph's loop cut at its thinnest place, or
+the limbs apart fitted first, ``through_contact=True``), and the best-scored
+fit of all is returned; only when every one fails is the sequence refused.
 
 Arrays only, no pymeshlab: frames come from a loader callable ``k -> (vertices, faces)``.
 
@@ -133,7 +134,7 @@ def candidate_frames(n_frames: int, *, step: int = 5, max_candidates: int = 10) 
 
 
 def choose_initial_frame(load_frame, n_frames: int, *, step: int = 5, max_candidates: int = 10,
-                         candidates=None, options=None, through_contact: bool = True,
+                         candidates=None, options=None, through_contact: bool = True, good_score: float = 0.8,
                          **keywords) -> InitialFrameChoice:
     """Initialise the skeleton on the best-defined of a subsample of a sequence's frames.
 
@@ -152,8 +153,15 @@ def choose_initial_frame(load_frame, n_frames: int, *, step: int = 5, max_candid
     options : InitialisationOptions, optional
         Options of the initialisation (``through_contact`` is set by this function).
     through_contact : bool
-        When no candidate is well defined, fit the candidates again through
-        contact (``InitialisationOptions.through_contact``) before refusing.
+        When no candidate scores ``good_score``, fit the refused ones again
+        through contact (``InitialisationOptions.through_contact``; at most
+        ``max_candidates`` frames) and keep the best-scored fit of all.
+    good_score : float
+        When no candidate scores at least this (in [0, 1]), the frames halfway
+        between the candidates (``step // 2`` later; at most ``max_candidates``
+        more) are tried too before going through contact. 0.8 separates the
+        benchmark's well-defined frames (89-94 % of them within the issue-4
+        accuracy) from the doubtful ones.
     **keywords
         Other fields of :class:`~meshlab_filters.skeleton.options.InitialisationOptions`.
 
@@ -200,29 +208,40 @@ def choose_initial_frame(load_frame, n_frames: int, *, step: int = 5, max_candid
         if not cands or bad:
             raise InvalidParameterError(f"candidates: expected frame indices in 0 ... {n_frames - 1}, got "
                                         f"{list(candidates)!r}")
+    if isinstance(good_score, bool) or not isinstance(good_score, (int, float)) or not 0.0 <= good_score <= 1.0:
+        raise InvalidParameterError(f"good_score: expected a number in [0, 1], got {good_score!r}")
     opts = InitialisationOptions.from_keywords(options, **keywords)
     plain = opts.replace(through_contact=False)
     meshes, scores, reasons, results = {}, {}, {}, {}
-    for k in cands:
+    tried = list(cands)
+
+    def try_plain(k):
         try:
             mesh = load_frame(k)
             v, f = (mesh.vertices, mesh.faces) if hasattr(mesh, "vertices") else mesh
         except (OSError, MeshlabFiltersError, ValueError) as exc:
             scores[k], reasons[k] = None, f"not loaded: {exc}"
             log.warning("choose_initial_frame: frame %d not loaded: %s", k, exc)
-            continue
+            return
         try:
             res = initialise_skeleton(v, f, options=plain)
         except SkeletonInitialisationError as exc:
             scores[k], reasons[k] = None, getattr(exc, "reason", "refused")
             meshes[k] = (v, f)
-            continue
+            return
         scores[k], results[k] = res.score, res
-    contact = False
-    if not results and through_contact:
-        contact = True
-        log.info("choose_initial_frame: no well-defined frame among %s; trying through contact", cands)
-        for k, (v, f) in meshes.items():
+
+    for k in cands:
+        try_plain(k)
+    if candidates is None and step > 1 and not any(r.score >= good_score for r in results.values()):
+        more = [k + step // 2 for k in cands if k + step // 2 < n_frames and k + step // 2 not in scores]
+        for k in more[:max_candidates]:
+            try_plain(k)
+            tried.append(k)
+    if through_contact and not any(r.score >= good_score for r in results.values()):
+        log.info("choose_initial_frame: no well-defined frame among %s; trying through contact", tried)
+        for k in [k for k in tried if k in meshes][:max_candidates]:
+            v, f = meshes[k]
             try:
                 res = initialise_skeleton(v, f, options=opts.replace(through_contact=True))
             except SkeletonInitialisationError as exc:
@@ -233,13 +252,14 @@ def choose_initial_frame(load_frame, n_frames: int, *, step: int = 5, max_candid
     if not results:
         exc = SkeletonInitialisationError(
             "cannot initialise the skeleton (no_initial_frame): no frame of "
-            + ", ".join(str(k) for k in cands) + " could be initialised"
+            + ", ".join(str(k) for k in tried) + " could be initialised"
             + (" (even through contact)" if through_contact else "") + ": "
             + "; ".join(f"frame {k}: {r}" for k, r in reasons.items()) + "; pass a skeleton JSON file instead")
         exc.reason = "no_initial_frame"
         raise exc
     best = max(results, key=lambda k: (results[k].score, -k))
+    contact = bool(results[best].cuts) or any("along the body" in a for a in results[best].actions)
     log.info("choose_initial_frame: frame %d (score %.2f%s) of %d candidates (%d initialised)", best,
-             results[best].score, ", through contact" if contact else "", len(cands), len(results))
+             results[best].score, ", through contact" if contact else "", len(tried), len(results))
     return InitialFrameChoice(index=best, result=results[best], scores=scores, reasons=reasons,
-                              through_contact=contact, candidates=cands)
+                              through_contact=contact, candidates=tried)
