@@ -182,9 +182,29 @@ def _frame_loader(seq, mocap: Path, cache: Path | None, vertices: int):
     return load
 
 
-def contact(bodies, vertices, mocap: Path, cache: Path | None, json_out: Path | None) -> list[str]:
-    """Every frame: plain initialisation (before) and through contact (after); the chooser's pick."""
+def _initialiser_at(rev: str):
+    """``initialise_skeleton`` as it was at git revision ``rev`` (the "before" of a comparison)."""
+    import subprocess
+    import types
+
+    path = "meshlab_filters/skeleton/initialise_from_geodesic_bands.py"
+    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{path}"], check=True, capture_output=True,
+                         text=True).stdout
+    mod = types.ModuleType(f"initialise_from_geodesic_bands_at_{rev}")
+    sys.modules[mod.__name__] = mod  # dataclasses look their module up
+    exec(compile(src, f"{rev}:{path}", "exec"), mod.__dict__)  # noqa: S102 - our own file at another revision
+    return mod.initialise_skeleton
+
+
+def contact(bodies, vertices, mocap: Path, cache: Path | None, json_out: Path | None,
+            before_rev: str | None = None) -> list[str]:
+    """Every frame: plain initialisation (before) and through contact (after); the chooser's pick.
+
+    "before" is the plain method of this checkout, or of git revision ``before_rev``.
+    """
     from meshlab_filters.tracking.choose_initial_frame import choose_initial_frame
+
+    before = _initialiser_at(before_rev) if before_rev else initialise_skeleton
 
     rows = ["| sequence | body | frames | before: frame 1 (MPJPE % / worst %) | before: answered | before: within limits "
             "| after: answered | "
@@ -200,19 +220,21 @@ def contact(bodies, vertices, mocap: Path, cache: Path | None, json_out: Path | 
         for k in range(n):
             v, f, gt, h = load(k)
             rec = {"frame": k + 1}
-            for tag, kw in (("before", {}), ("after", {"through_contact": True})):
+            for tag, fn, kw in (("before", before, {}), ("after", initialise_skeleton, {"through_contact": True})):
                 t = time.perf_counter()
                 try:
-                    res = initialise_skeleton(v, f, **kw)
+                    res = fn(v, f, **kw)
                 except SkeletonInitialisationError as exc:
                     rec[tag] = {"ok": False, "reason": exc.reason, "seconds": time.perf_counter() - t}
                     continue
                 err = torso_as_one_errors(res.skeleton.joints, gt, h)
                 lr = _lr_errors(res.skeleton.joints, gt)
                 rec[tag] = {"ok": True, "mpjpe": float(err.mean()), "worst": float(err.max()),
-                            "worst_joint": JOINT_NAMES[int(err.argmax())], "lr_errors": lr, "score": res.score,
-                            "cuts": len(res.cuts), "seconds": time.perf_counter() - t, "actions": res.actions,
-                            "contact": bool(res.cuts) or any("along the body" in a for a in res.actions),
+                            "worst_joint": JOINT_NAMES[int(err.argmax())], "lr_errors": lr,
+                            "score": getattr(res, "score", None), "cuts": len(getattr(res, "cuts", ())),
+                            "seconds": time.perf_counter() - t, "actions": getattr(res, "actions", []),
+                            "contact": bool(getattr(res, "cuts", ())) or any("along the body" in a for a in
+                                                                              getattr(res, "actions", [])),
                             "good": bool(err.mean() <= 0.04 and err.max() <= 0.10 and lr == 0)}
             per.append(rec)
         t = time.perf_counter()
@@ -316,13 +338,15 @@ def main(argv=None) -> int:
     ap.add_argument("--mocap", default=str(ROOT.parent / "shared" / "mocap"), help="CMU BVH clips (contact)")
     ap.add_argument("--cache", default=None, help="folder caching the generated frames as .npz (contact; never the repo)")
     ap.add_argument("--json", default=None, help="per-frame numbers of contact as JSON")
+    ap.add_argument("--before-rev", default=None,
+                    help="contact: git revision whose initialise_skeleton is the 'before' (default: this checkout's plain method)")
     args = ap.parse_args(argv)
     bodies = [b for b in args.bodies.split(",") if b]
     out = []
     if args.what == "contact":
         out += ["### Initialisation through contact, every frame", ""] + contact(
             bodies, args.vertices, Path(args.mocap), Path(args.cache) if args.cache else None,
-            Path(args.json) if args.json else None) + [""]
+            Path(args.json) if args.json else None, args.before_rev) + [""]
     if args.what in ("all", "speed"):
         out += ["### Speed", ""] + speed(bodies, args.vertices, args.repeats) + [""]
     if args.what in ("all", "accuracy"):

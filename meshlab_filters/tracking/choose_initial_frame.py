@@ -159,9 +159,9 @@ def choose_initial_frame(load_frame, n_frames: int, *, step: int = 5, max_candid
     good_score : float
         When no candidate scores at least this (in [0, 1]), the frames halfway
         between the candidates (``step // 2`` later; at most ``max_candidates``
-        more) are tried too before going through contact. 0.8 separates the
-        benchmark's well-defined frames (89-94 % of them within the issue-4
-        accuracy) from the doubtful ones.
+        more) are tried too before going through contact. On the real-motion
+        benchmark about 90 % of the fits scoring 0.8 or more are within the
+        issue-4 accuracy, against 43 % of those below (docs/benchmarks/skeleton_init.md).
     **keywords
         Other fields of :class:`~meshlab_filters.skeleton.options.InitialisationOptions`.
 
