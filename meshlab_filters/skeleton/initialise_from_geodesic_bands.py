@@ -44,8 +44,9 @@ tips were then their heels (a foot raised behind the body); they also decide
 when the feet point nowhere clearly. The subject's left is then
 ``left = up × facing`` (right-handed cross product), whatever the mesh's axes
 or handedness of its coordinate labels; a limb whose shoulder (hip) lies on the
-``left`` side of the other is the left limb. Frames whose feet do not point
-clearly to one side of the body are refused (reason ``"facing_direction"``).
+``left`` side of the other is the left limb. Frames whose feet and knees do
+not point clearly to one side of the body are refused (reason
+``"facing_direction"``).
 
 Refusals
 --------
@@ -58,7 +59,23 @@ feet, cannot be told apart by structure and proportions), ``"fused_limbs"``
 (a mid-limb level set is far wider than a limb), ``"facing_direction"`` (neither
 the feet nor the knees tell front from back), ``"proportions"`` (geodesic lengths not
 those of a body). The user can then pass a skeleton JSON file instead
-(:func:`~meshlab_filters.skeleton.read_skeleton`).
+(:func:`~meshlab_filters.skeleton.read_skeleton`), choose another frame
+(:func:`meshlab_filters.tracking.choose_initial_frame.choose_initial_frame`),
+or ask for initialisation through contact.
+
+Through contact
+---------------
+With ``through_contact=True`` a refused frame is fitted anyway, when it can be:
+the mesh's vertex graph is cut across the band graph's loop at its thinnest
+place (the crossing between two band patches of the loop with the shortest
+total edge length: a wrist whose hand lies on the chest, knees touching), the
+stubs the cut leaves are pruned, a limb shortened by the cut takes its length
+from the other side, and the fit runs again; when four extremities are found
+(an arm lying along the body) the head, the free arm and the legs are fitted
+first and the fused arm is given the free one's bone lengths, hanging along the
+torso's side. Every result carries a well-definedness score and the list of
+what was done (:class:`InitialisationResult`); fits through contact score at
+most half of a plain one (docs/benchmarks/skeleton_init.md measures them).
 
 References
 ----------
