@@ -15,7 +15,9 @@ When no candidate is well defined (score below ``good_score``), the frames
 halfway between the candidates are tried too, then the refused ones are fitted
 again *through contact* (the band graph's loop cut at its thinnest place, or
 the limbs apart fitted first, ``through_contact=True``), and the best-scored
-fit of all is returned; only when every one fails is the sequence refused.
+fit of all is returned; when none at all can be initialised, every other frame
+is tried in order and the first that can be is returned (``exhaustive``); only
+when every frame fails is the sequence refused.
 
 Arrays only, no pymeshlab: frames come from a loader callable ``k -> (vertices, faces)``.
 
@@ -135,7 +137,7 @@ def candidate_frames(n_frames: int, *, step: int = 5, max_candidates: int = 10) 
 
 def choose_initial_frame(load_frame, n_frames: int, *, step: int = 5, max_candidates: int = 10,
                          candidates=None, options=None, through_contact: bool = True, good_score: float = 0.8,
-                         **keywords) -> InitialFrameChoice:
+                         exhaustive: bool = True, **keywords) -> InitialFrameChoice:
     """Initialise the skeleton on the best-defined of a subsample of a sequence's frames.
 
     Parameters
@@ -162,6 +164,10 @@ def choose_initial_frame(load_frame, n_frames: int, *, step: int = 5, max_candid
         more) are tried too before going through contact. On the real-motion
         benchmark about 90 % of the fits scoring 0.8 or more are within the
         issue-4 accuracy, against 43 % of those below (docs/benchmarks/skeleton_init.md).
+    exhaustive : bool
+        When no candidate can be initialised at all (not even through
+        contact), try every other frame in order (plainly, then through
+        contact) and take the first that can be; ignored with ``candidates``.
     **keywords
         Other fields of :class:`~meshlab_filters.skeleton.options.InitialisationOptions`.
 
@@ -185,7 +191,8 @@ def choose_initial_frame(load_frame, n_frames: int, *, step: int = 5, max_candid
     -----
     Each candidate costs one initialisation (about 0.1–0.3 s at 30,000 vertices)
     plus its loading; through contact, up to ``max_attempts`` fits more for the
-    frames that need it. The score is that of
+    frames that need it; the exhaustive pass (only when nothing else worked)
+    loads and fits every remaining frame until one succeeds. The score is that of
     :func:`~meshlab_filters.skeleton.initialise_from_geodesic_bands.initialise_skeleton`
     (halved per cut), so a frame fitted without any cut wins over one that needed a cut.
 
@@ -249,6 +256,27 @@ def choose_initial_frame(load_frame, n_frames: int, *, step: int = 5, max_candid
                 continue
             scores[k], results[k] = res.score, res
             reasons.pop(k, None)
+    if not results and exhaustive and candidates is None:
+        # the last resort: every other frame in order, the first that can be initialised
+        log.info("choose_initial_frame: none of %d candidates initialised; trying every other frame", len(tried))
+        for k in range(n_frames):
+            if k in scores:
+                continue
+            tried.append(k)
+            try_plain(k)
+            if k not in results and through_contact and k in meshes:
+                v, f = meshes.pop(k)
+                try:
+                    res = initialise_skeleton(v, f, options=opts.replace(through_contact=True))
+                except SkeletonInitialisationError as exc:
+                    reasons[k] = f"{reasons[k]}; through contact: {getattr(exc, 'reason', 'refused')}"
+                else:
+                    scores[k], results[k] = res.score, res
+                    reasons.pop(k, None)
+            else:
+                meshes.pop(k, None)
+            if k in results:
+                break
     if not results:
         exc = SkeletonInitialisationError(
             "cannot initialise the skeleton (no_initial_frame): no frame of "

@@ -98,3 +98,26 @@ def test_bad_input_and_unreadable_frames():
     apart = frame("turn360", 1)
     choice = choose_initial_frame(lambda k: unreadable(k) if k == 0 else (apart.vertices, apart.faces), 2, step=1)
     assert choice.index == 1 and "not loaded" in choice.reasons[0]
+
+
+def _blob():
+    """An ellipsoid: no limbs, refused plainly and through contact."""
+    th, ph = np.meshgrid(np.linspace(0, np.pi, 16)[1:-1], np.linspace(0, 2 * np.pi, 32, endpoint=False), indexing="ij")
+    v = np.stack([np.sin(th) * np.cos(ph), 3 * np.sin(th) * np.sin(ph), 0.5 * np.cos(th)], -1).reshape(-1, 3)
+    v = np.vstack([v, [[0, 0, 0.5], [0, 0, -0.5]]])
+    n_r, n_p = th.shape
+    idx = lambda i, j: i * n_p + (j % n_p)  # noqa: E731
+    f = [(idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)) for i in range(n_r - 1) for j in range(n_p)]
+    f += [(idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)) for i in range(n_r - 1) for j in range(n_p)]
+    f += [(len(v) - 2, idx(0, j + 1), idx(0, j)) for j in range(n_p)] + [(len(v) - 1, idx(n_r - 1, j), idx(n_r - 1, j + 1))
+                                                                        for j in range(n_p)]
+    return v, np.array(f)
+
+
+def test_the_first_frame_that_can_be_initialised_when_no_candidate_can():
+    blob, apart = _blob(), frame("turn360", 1)
+    seq = [blob, blob, blob, (apart.vertices, apart.faces), blob, blob, blob]
+    choice = choose_initial_frame(lambda k: seq[k], len(seq), step=5)   # candidates 0 and 5, then halfway 2
+    assert choice.index == 3 and choice.candidates[:3] == [0, 5, 2] and 4 not in choice.scores
+    with pytest.raises(SkeletonInitialisationError, match="no_initial_frame"):
+        choose_initial_frame(lambda k: seq[k], len(seq), step=5, exhaustive=False)
