@@ -96,6 +96,17 @@ class InitialFrameChoice:
                 f"initialised>")
 
 
+def _ranges(frames) -> str:
+    """``[0, 1, 2, 5, 7, 8]`` -> ``"0-2, 5, 7-8"``."""
+    out, ks = [], sorted(set(int(k) for k in frames))
+    for k in ks:
+        if out and k == out[-1][1] + 1:
+            out[-1][1] = k
+        else:
+            out.append([k, k])
+    return ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in out)
+
+
 def candidate_frames(n_frames: int, *, step: int = 5, max_candidates: int = 10) -> list[int]:
     """The frames :func:`choose_initial_frame` tries: 0, step, 2·step, ... (0-based), at most ``max_candidates``.
 
@@ -248,7 +259,7 @@ def choose_initial_frame(load_frame, n_frames: int, *, step: int = 5, max_candid
     if through_contact and not any(r.score >= good_score for r in results.values()):
         log.info("choose_initial_frame: no well-defined frame among %s; trying through contact", tried)
         for k in [k for k in tried if k in meshes][:max_candidates]:
-            v, f = meshes[k]
+            v, f = meshes.pop(k)
             try:
                 res = initialise_skeleton(v, f, options=opts.replace(through_contact=True))
             except SkeletonInitialisationError as exc:
@@ -260,11 +271,10 @@ def choose_initial_frame(load_frame, n_frames: int, *, step: int = 5, max_candid
         # the last resort: every other frame in order, the first that can be initialised
         log.info("choose_initial_frame: none of %d candidates initialised; trying every other frame", len(tried))
         for k in range(n_frames):
-            if k in scores:
-                continue
-            tried.append(k)
-            try_plain(k)
-            if k not in results and through_contact and k in meshes:
+            if k not in scores:
+                tried.append(k)
+                try_plain(k)
+            if k not in results and through_contact and k in meshes:  # not tried through contact yet
                 v, f = meshes.pop(k)
                 try:
                     res = initialise_skeleton(v, f, options=opts.replace(through_contact=True))
@@ -273,16 +283,17 @@ def choose_initial_frame(load_frame, n_frames: int, *, step: int = 5, max_candid
                 else:
                     scores[k], results[k] = res.score, res
                     reasons.pop(k, None)
-            else:
-                meshes.pop(k, None)
+            meshes.pop(k, None)
             if k in results:
                 break
     if not results:
+        listed = list(reasons.items())[:12]
+        more = len(reasons) - len(listed)
         exc = SkeletonInitialisationError(
-            "cannot initialise the skeleton (no_initial_frame): no frame of "
-            + ", ".join(str(k) for k in tried) + " could be initialised"
-            + (" (even through contact)" if through_contact else "") + ": "
-            + "; ".join(f"frame {k}: {r}" for k, r in reasons.items()) + "; pass a skeleton JSON file instead")
+            f"cannot initialise the skeleton (no_initial_frame): none of the {len(tried)} frames tried "
+            f"({_ranges(tried)}) could be initialised" + (" (even through contact)" if through_contact else "") + ": "
+            + "; ".join(f"frame {k}: {r}" for k, r in listed) + (f"; and {more} more" if more else "")
+            + "; pass a skeleton JSON file instead")
         exc.reason = "no_initial_frame"
         raise exc
     best = max(results, key=lambda k: (results[k].score, -k))
