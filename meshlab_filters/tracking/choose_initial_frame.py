@@ -58,8 +58,9 @@ class InitialFrameChoice:
     reasons : dict of int to str
         For every frame that was refused (or could not be loaded), why.
     through_contact : bool
-        True when no candidate was well defined and the chosen frame's skeleton
-        was fitted through contact.
+        True when the chosen frame's skeleton was fitted through contact (a cut
+        of the band graph's loop or an arm placed from the other: see
+        ``result.actions``), which happens only when no candidate was well defined.
     candidates : list of int
         The frames tried, in order.
     """
