@@ -940,6 +940,12 @@ def tracking_events_sentences(report: dict, stems: list | None = None) -> list:
         stems = sorted(frames, key=natural_key)
     out = []
     n = len(stems)
+    for s in stems:
+        init = (frames.get(s) or {}).get("initialisation")
+        if init:
+            out.append(f"skeleton initialised automatically on {init.get('frame', s)} (well-definedness "
+                       f"{init.get('score', float('nan')):.2f}" + (", through contact" if init.get("through_contact") else "")
+                       + ")" + (f", tracked back {init['tracked_back']} frames to {s}" if init.get("tracked_back") else ""))
     lost = [s for s in stems if {"moved", "swapped"} & set((frames.get(s) or {}).get("recovery") or {})]
     if lost:
         out.append(f"the skeleton was lost and put back (moved onto the body or left/right exchanged) in "

@@ -507,6 +507,61 @@ class _TrackingRun:
                     and (k == i or self.force or not self._is_done(self.stems[k]))):
                 self.pending[k] = self.pool.submit(prepare_frame, self.frames[k], self.preset, self.reference_diagonal)
 
+    #: A first frame whose own initialisation scores at least this is used without trying others
+    #: (:func:`~meshlab_filters.tracking.choose_initial_frame.choose_initial_frame`'s ``good_score``).
+    GOOD_INITIALISATION = 0.8
+
+    def automatic_start(self, i: int, data) -> tuple:
+        """Frame ``i``'s starting skeleton without a given one, and what was done (for ``report.json``).
+
+        Frame ``i`` itself when its initialisation is well defined (score >= :attr:`GOOD_INITIALISATION`);
+        otherwise the best-defined frame of the rest of the sequence
+        (:func:`~meshlab_filters.tracking.choose_initial_frame.choose_initial_frame`, through contact when no
+        frame is well defined), tracked backwards to frame ``i`` in memory. The frames of that backward pass
+        are read once more.
+        """
+        from meshlab_filters.errors import SkeletonInitialisationError
+        from meshlab_filters.skeleton.initialise_from_geodesic_bands import initialise_skeleton
+
+        try:
+            own = initialise_skeleton(data.vertices, data.faces)
+            if own.score >= self.GOOD_INITIALISATION:
+                return own.skeleton, {"frame": self.stems[i], "score": round(float(own.score), 4)}
+        except SkeletonInitialisationError as exc:
+            log.info("frame %s cannot be initialised (%s): choosing the best-defined frame of the sequence",
+                     self.stems[i], exc)
+        from meshlab_filters.tracking.choose_initial_frame import choose_initial_frame
+        from meshlab_filters.tracking.track_frame import SequenceTracker
+
+        cache = {0: data}
+
+        def load(k):
+            if k not in cache:
+                cache.clear()
+                cache[k] = prepare_frame(self.frames[i + k], self.preset, self.reference_diagonal)[2]
+            return cache[k].vertices, cache[k].faces
+
+        n = len(self.frames) - i
+        # every 5th frame of a long sequence; of a short one, more of its frames
+        choice = choose_initial_frame(load, n, step=max(1, min(5, n // 10)))
+        record = {"frame": self.stems[i + choice.index], **choice.record()}
+        record["candidates"] = [self.stems[i + k] for k in choice.candidates]
+        record["scores"] = {self.stems[i + int(k)]: v for k, v in record["scores"].items()}
+        record["reasons"] = {self.stems[i + int(k)]: v for k, v in record["reasons"].items()}
+        del record["index"]
+        skeleton = choice.skeleton
+        if choice.index > 0:
+            # track from the chosen frame back to frame i: its skeleton starts the sequence
+            back = SequenceTracker(options=self.tracker.options)
+            for k in range(choice.index, -1, -1):
+                v, f = load(k)
+                skeleton = back.track(v, f, initial_skeleton=choice.skeleton if k == choice.index else None).skeleton
+            record["tracked_back"] = choice.index
+        log.info("initialised on %s (score %.2f%s)%s", record["frame"], choice.score,
+                 ", through contact" if choice.through_contact else "",
+                 f", tracked back {choice.index} frames to {self.stems[i]}" if choice.index else "")
+        return skeleton, record
+
     def process(self, frame: Path, stem: str) -> dict:
         """Track one frame, write its outputs; return its record for ``report.json``."""
         tracker, output = self.tracker, self.output
@@ -530,12 +585,11 @@ class _TrackingRun:
         t1 = min(t0 + t_load, t2)
         first = not tracker.history
         start = None
+        initialisation = None
         if first:
             start = self.init
             if start is None:
-                from meshlab_filters.skeleton.initialise_from_geodesic_bands import initialise_skeleton
-
-                start = initialise_skeleton(data.vertices, data.faces).skeleton
+                start, initialisation = self.automatic_start(i, data)
         try:
             result = tracker.track(data.vertices, data.faces, initial_skeleton=start,
                                    vertex_colors=data.vertex_colors if self.color else None)
@@ -573,6 +627,7 @@ class _TrackingRun:
                 "missing_parts": list(seg.missing_parts), "realignments": result.iterations,
                 "moves": [round(m, 5) for m in result.moves], "converged": result.converged,
                 **({"recovery": tracker.recovery[-1]} if tracker.recovery and tracker.recovery[-1] else {}),
+                **({"initialisation": initialisation} if initialisation else {}),
                 **({"confidence": conf["confidence"], "confidence_weakest": {p: w for p, w in conf["weakest"].items() if w},
                     "uncertain_parts": list(result.confidence.uncertain())} if conf is not None else {}),
                 "timings": {"load": round(t1 - t0, 4), "preset": round(t2 - t1, 4),
