@@ -918,8 +918,6 @@ def recovery_sentence(recovery: dict) -> str:
         bits.append("left and right " + " and ".join(recovery["swapped"]) + " exchanged")
     if recovery.get("limbs"):
         bits.append(", ".join(recovery["limbs"]) + " found again from the surface")
-    if recovery.get("turned"):
-        bits.append(", ".join(recovery["turned"]) + " turned to fit the surface")
     return "; ".join(bits)
 
 

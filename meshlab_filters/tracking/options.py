@@ -99,14 +99,6 @@ class TrackingOptions(Options):
         Before each frame's recursion, exchange left and right arms (or legs) that sit on the wrong
         side of the facing direction the feet give
         (:func:`~meshlab_filters.tracking.reanchor_trunk.correct_sides`).
-    fit_limbs_to_surface : bool
-        Before each frame's recursion, turn each limb bone (shoulder or hip down) whose tube of the
-        limb's radius (frame 1) fits the surface clearly worse than another direction's
-        (:mod:`~meshlab_filters.tracking.fit_limbs_to_surface`): a forearm against the chest keeps
-        its place on the arm's surface instead of sinking into the trunk. Off by default: in a visual
-        hull a forearm pressed against the chest is swallowed by the hull, so the true bone's tube
-        fits worse than a wrong one (CMU wash: 0.8-1.4 radii against 0.4-0.6), see
-        docs/benchmarks/real_motion.md.
     keep_better_start : bool
         After each frame's recursion (frames after the first), keep its start instead when the
         recursion's skeleton explains the surface more than 5 % worse (mean distance of the
@@ -149,7 +141,6 @@ class TrackingOptions(Options):
     recover_limbs: bool = True
     reanchor_trunk: bool = True
     correct_sides: bool = True
-    fit_limbs_to_surface: bool = False
     keep_better_start: bool = True
     recover_distance: float = 0.04
     fused_limb_skeletons: bool = False
@@ -160,7 +151,7 @@ class TrackingOptions(Options):
         check_choice(self, "predictor", self.predictor, PREDICTORS)
         for name in ("color", "realign", "hold_second_frame", "follow_fused_extremities", "aim_at_rings",
                      "fused_limb_skeletons", "recover_limbs", "reanchor_trunk", "correct_sides",
-                     "fit_limbs_to_surface", "keep_better_start"):
+                     "keep_better_start"):
             object.__setattr__(self, name, check_bool(self, name, getattr(self, name)))
         for name in ("max_iterations", "fused_iterations"):
             object.__setattr__(self, name, check_int(self, name, getattr(self, name), 0))

@@ -231,19 +231,6 @@ def trusted_ring_parts(seg: SegmentationResult, topology: MeshTopology, *, min_c
     return tuple(out)
 
 
-#: The limb parts of each limb of :data:`~meshlab_filters.tracking.find_limbs_from_extremities.LIMB_CHAINS`.
-_LIMB_PARTS = {"head": ("head",), "l_arm": ("l_upper_arm", "l_lower_arm", "l_hand"),
-               "r_arm": ("r_upper_arm", "r_lower_arm", "r_hand"),
-               "l_leg": ("l_upper_leg", "l_lower_leg", "l_foot"), "r_leg": ("r_upper_leg", "r_lower_leg", "r_foot")}
-
-
-def _kdtree(v, topo: MeshTopology):
-    """The frame's k-d tree of vertices, shared with the realignment through the topology's cache."""
-    from meshlab_filters.segmentation._kernels import cached_kdtree
-
-    return cached_kdtree(v, cache=topo.cache)
-
-
 def _limbs_fused(seg: SegmentationResult) -> bool:
     return any(set(g) != {"l_leg", "r_leg"} for g in seg.fused_regions)
 
@@ -300,7 +287,6 @@ class SequenceTracker:
         self.area_history: list[np.ndarray] = []
         self.band_distances: dict | None = None
         self.centroid_offset: np.ndarray | None = None
-        self.tube_radii = None
         self.recovery: list[dict] = []
         self._motion_start = 0
         self._last_centroid = None
@@ -344,10 +330,6 @@ class SequenceTracker:
             self.band_distances = calibrated_band_distances(np.asarray(vertices, np.float64), skeleton, topo,
                                                             lengths=self.reference.lengths)
             self.centroid_offset = centroid_offset(vertices, topo.vertex_areas, skeleton)
-        if self.options.fit_limbs_to_surface:
-            from meshlab_filters.tracking.fit_limbs_to_surface import tube_radii
-
-            self.tube_radii = tube_radii(vertices, labels, skeleton)
 
     def _recover(self, v, start: Skeleton, topo: MeshTopology, opts: TrackingOptions) -> tuple[Skeleton, dict]:
         """The start of a frame checked against its surface: trunk on the body, sides, free limbs (``recover_limbs``)."""
@@ -375,15 +357,6 @@ class SequenceTracker:
                 if jump > self.MOTION_BREAK:
                     out["limb_jump"] = round(jump, 4)
                 start = found
-        if opts.fit_limbs_to_surface and self.tube_radii is not None:
-            from meshlab_filters.tracking.fit_limbs_to_surface import fit_limbs_to_surface
-
-            free = {p for limb in out.get("limbs", ()) for p in _LIMB_PARTS[limb]}
-            fitted, turned = fit_limbs_to_surface(v, start, self.tube_radii, tree=_kdtree(v, topo),
-                                                  parts=[p for p in self.tube_radii.radii if p not in free])
-            if turned:
-                out["turned"] = list(turned)
-                start = fitted
         return start, out
 
     def skip(self, skeleton: Skeleton) -> None:
@@ -417,8 +390,7 @@ class SequenceTracker:
             # frame 2 starts from frame 1's pose: no motion prediction to trust yet
             opts = opts.replace(fused_iterations=opts.max_iterations, fused_max_correction=math.inf)
         recovery: dict = {}
-        if self.history and (opts.recover_limbs or opts.reanchor_trunk or opts.correct_sides
-                             or opts.fit_limbs_to_surface):
+        if self.history and (opts.recover_limbs or opts.reanchor_trunk or opts.correct_sides):
             start, recovery = self._recover(v, start, topo, opts)
         self.recovery.append(recovery)
         if {"moved", "swapped", "limb_jump"} & set(recovery):
