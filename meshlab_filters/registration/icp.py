@@ -204,12 +204,17 @@ def apply_transform(transformation, points) -> np.ndarray:
 
 
 def _rotation_from_vector(w) -> np.ndarray:
-    theta = float(np.linalg.norm(w))
+    """Rotation matrix of the rotation vector ``w`` (Rodrigues), plain floats (3-vectors are too small for numpy)."""
+    x, y, z = float(w[0]), float(w[1]), float(w[2])
+    theta = math.sqrt(x * x + y * y + z * z)
     if theta < 1e-15:
         return np.eye(3)
-    k = w / theta
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(theta) * K + (1 - math.cos(theta)) * (K @ K)
+    x, y, z = x / theta, y / theta, z / theta
+    c, s = math.cos(theta), math.sin(theta)
+    v = 1.0 - c
+    return np.array([[c + x * x * v, x * y * v - z * s, x * z * v + y * s],
+                     [x * y * v + z * s, c + y * y * v, y * z * v - x * s],
+                     [x * z * v - y * s, y * z * v + x * s, c + z * z * v]])
 
 
 #: Default coarse (feature-stage) tolerance, as a multiple of ``ICPCriteria.relative_error_change``.
@@ -232,36 +237,48 @@ def _point_to_plane_step(P, Q, NQ, weights=None) -> np.ndarray:
     where it is instead of being sent to infinity by a near-singular solve;
     one update is at most :data:`MAX_STEP_ROTATION` and
     :data:`MAX_STEP_TRANSLATION` source diameters.
+
+    The normal equations and the right-hand side come from one weighted Gram
+    product of the ``(n, 7)`` matrix ``[c x n, n, b]`` (one BLAS call instead
+    of two products and a weighted copy).
     """
     c = P.mean(axis=0)
     Pc = P - c
-    s = float(np.sqrt(np.mean(np.einsum("ij,ij->i", Pc, Pc))))
+    s = math.sqrt(float(np.einsum("ij,ij->", Pc, Pc)) / len(P))
     if not s > 0:
         return np.eye(4)
-    Pc = Pc / s
-    A = np.empty((len(P), 6))
-    A[:, 0] = Pc[:, 1] * NQ[:, 2] - Pc[:, 2] * NQ[:, 1]
-    A[:, 1] = Pc[:, 2] * NQ[:, 0] - Pc[:, 0] * NQ[:, 2]
-    A[:, 2] = Pc[:, 0] * NQ[:, 1] - Pc[:, 1] * NQ[:, 0]
-    A[:, 3:] = NQ
-    b = -np.einsum("ij,ij->i", P - Q, NQ) / s
-    Aw = A if weights is None else A * weights[:, None]
-    AtA = Aw.T @ A
-    Atb = Aw.T @ b
-    if not (np.isfinite(AtA).all() and np.isfinite(Atb).all()):
+    Pc /= s
+    A = np.empty((len(P), 7))
+    x, y, z = Pc[:, 0], Pc[:, 1], Pc[:, 2]
+    nx, ny, nz = NQ[:, 0], NQ[:, 1], NQ[:, 2]
+    np.subtract(y * nz, z * ny, out=A[:, 0])
+    np.subtract(z * nx, x * nz, out=A[:, 1])
+    np.subtract(x * ny, y * nx, out=A[:, 2])
+    A[:, 3:6] = NQ
+    # residual of the pair along the normal, in units of s: (q - p) . n / s
+    np.einsum("ij,ij->i", Q - P, NQ, out=A[:, 6])
+    A[:, 6] /= s
+    G = (A.T * weights) @ A if weights is not None else A.T @ A
+    AtA, Atb = G[:6, :6], G[:6, 6]
+    if not math.isfinite(float(G.sum())):
         return np.eye(4)
     lam, U = np.linalg.eigh(AtA)
     top = float(lam[-1])
     if not top > 0:
         return np.eye(4)
-    keep = lam > DEGENERATE_EIGENVALUE * top
-    x = U[:, keep] @ ((U[:, keep].T @ Atb) / lam[keep])
-    w, tau = x[:3], x[3:] * s
-    angle = float(np.linalg.norm(w))
+    if lam[0] > DEGENERATE_EIGENVALUE * top:
+        x = U @ ((U.T @ Atb) / lam)
+    else:
+        keep = lam > DEGENERATE_EIGENVALUE * top
+        x = U[:, keep] @ ((U[:, keep].T @ Atb) / lam[keep])
+    wx, wy, wz = float(x[0]), float(x[1]), float(x[2])
+    angle = math.sqrt(wx * wx + wy * wy + wz * wz)
+    w = x[:3]
     if angle > MAX_STEP_ROTATION:
         w = w * (MAX_STEP_ROTATION / angle)
+    tau = x[3:6] * s
     limit = MAX_STEP_TRANSLATION * 2.0 * s
-    shift = float(np.linalg.norm(tau))
+    shift = math.sqrt(float(tau @ tau))
     if shift > limit:
         tau = tau * (limit / shift)
     R = _rotation_from_vector(w)
@@ -272,12 +289,19 @@ def _point_to_plane_step(P, Q, NQ, weights=None) -> np.ndarray:
 
 
 def _symmetric_normals(N, NQ) -> np.ndarray:
-    """Normals of the symmetric point-to-plane objective: ``(n_i + n_j) / |n_i + n_j|`` (Rusinkiewicz 2019)."""
+    """Normals of the symmetric point-to-plane objective: ``(n_i + n_j) / |n_i + n_j|`` (Rusinkiewicz 2019).
+
+    Where the two normals cancel (``|n_i + n_j| <= 1e-9``) the target normal is kept.
+    """
     m = N + NQ
-    length = np.linalg.norm(m, axis=1, keepdims=True)
-    out = NQ.copy()
-    np.divide(m, length, out=out, where=length > 1e-9)
-    return out
+    length = np.sqrt(np.einsum("ij,ij->i", m, m))
+    ok = length > 1e-9
+    if ok.all():
+        m /= length[:, None]
+        return m
+    m[ok] /= length[ok, None]
+    m[~ok] = NQ[~ok]
+    return m
 
 
 def _check_criteria_and_distance(criteria, max_correspondence_distance) -> tuple["ICPCriteria", float]:
@@ -295,10 +319,13 @@ def _check_criteria_and_distance(criteria, max_correspondence_distance) -> tuple
 
 
 def _check_normals(normals, n, what):
+    """``(n, 3)`` finite normals, scaled to unit length (zero rows stay zero)."""
     a = np.asarray(validate_per_vertex(normals, n, what=what, columns=3), np.float64)
-    length = np.linalg.norm(a, axis=1, keepdims=True)
+    length = np.sqrt(np.einsum("ij,ij->i", a, a))
+    if (length > 0).all():
+        return a / length[:, None]
     out = np.zeros_like(a)
-    np.divide(a, length, out=out, where=length > 0)
+    np.divide(a, length[:, None], out=out, where=length[:, None] > 0)
     return out
 
 
@@ -459,40 +486,58 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
         raise InvalidParameterError("refinement_normals given without refinement_points")
     lam = float(normal_scale) * float(np.linalg.norm(P0.max(axis=0) - P0.min(axis=0)))
     use_normals = lam > 0
-    tree = cKDTree(np.hstack([Q, lam * NQ]) if use_normals else Q)
+    # one KD-tree of the target for every iteration of both stages (unbalanced, uncompacted: faster to build,
+    # the same nearest neighbours)
+    tree = cKDTree(np.hstack([Q, lam * NQ]) if use_normals else Q, balanced_tree=False, compact_nodes=False)
     bounded = math.isfinite(dmax)
 
+    # with a pair distance limit the tree search is bounded by it (the points with no target point that close are
+    # excluded anyway): the same pairs, most of the tree pruned
+    limit = math.nextafter(dmax, math.inf) if bounded else math.inf
+
     def evaluate(T, P0, N0, query):
+        """Pairs of the pose T: (P, N, d, Q[j], NQ[j], weights, error); target rows gathered once."""
         R, t = T[:3, :3], T[:3, 3]
-        P = P0 @ R.T + t
+        P = P0 @ R.T
+        P += t
         N = None if N0 is None else N0 @ R.T
         if use_normals:
             query[:, :3] = P
             np.multiply(N, lam, out=query[:, 3:])
             _, j = tree.query(query)
-            diff = P - Q[j]
+            QJ = Q.take(j, axis=0)
+            diff = P - QJ
             d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         else:
-            d, j = tree.query(P)
+            d, j = tree.query(P, distance_upper_bound=limit) if bounded else tree.query(P)
+            QJ = None
         if bounded:
             ok = d <= dmax
-            P, d, j = P[ok], d[ok], j[ok]
-            N = None if N is None else N[ok]
+            if not ok.all():
+                P, d, j = P[ok], d[ok], j[ok]
+                N = None if N is None else N[ok]
+                QJ = None if QJ is None else QJ[ok]
+        if QJ is None:
+            QJ = Q.take(j, axis=0)
+        NJ = None if NQ is None else NQ.take(j, axis=0)
         if error == "point_to_point":
-            return P, N, d, j, None, float(d.sum())
+            return P, N, d, QJ, NJ, None, float(d.sum())
         if error == "normal_weighted":
-            dots = np.einsum("ij,ij->i", N, NQ[j])
-            return P, N, d, j, np.maximum(dots, 0.0), float((np.maximum(1.0 - dots, 0.0) * d).sum())
-        return P, N, d, j, None, float(np.abs(np.einsum("ij,ij->i", P - Q[j], NQ[j])).sum())
+            dots = np.einsum("ij,ij->i", N, NJ)
+            w = np.maximum(dots, 0.0)
+            np.subtract(1.0, dots, out=dots)
+            np.maximum(dots, 0.0, out=dots)
+            return P, N, d, QJ, NJ, w, float(np.dot(dots, d))
+        return P, N, d, QJ, NJ, None, float(np.abs(np.einsum("ij,ij->i", P - QJ, NJ)).sum())
 
     def iterate(T, P0, N0, max_iterations, tolerance):
         """ICP loop from pose T on source (P0, N0): (T, final state, updates applied, converged)."""
-        query = np.empty((len(P0), 6 if use_normals else 3))
+        query = np.empty((len(P0), 6)) if use_normals else None
         history: list = []  # errors of the previous poses, newest last
         iterations = 0
         state = evaluate(T, P0, N0, query)
         while True:
-            P, N, d, j, w, e = state
+            P, N, d, QJ, NJ, w, e = state
             # stabilised: the error repeats that of the previous pose, or (a two- or three-pose cycle of the
             # correspondences, seen with the symmetric step) of one of the two before it
             if any(abs(h - e) <= tolerance * h for h in history[-CYCLE_LENGTH:]):
@@ -500,11 +545,11 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
             if iterations >= max_iterations or len(d) < 3:
                 return T, state, iterations, False
             if update == "point_to_plane":
-                dT = _point_to_plane_step(P, Q[j], NQ[j], w)
+                dT = _point_to_plane_step(P, QJ, NJ, w)
             elif update == "symmetric":
-                dT = _point_to_plane_step(P, Q[j], _symmetric_normals(N, NQ[j]), w)
+                dT = _point_to_plane_step(P, QJ, _symmetric_normals(N, NJ), w)
             else:
-                dT = make_transform(*best_rigid_transform(P, Q[j], w))
+                dT = make_transform(*best_rigid_transform(P, QJ, w))
             T = dT @ T
             iterations += 1
             history.append(e)
@@ -519,7 +564,7 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
         # the refinement stops on its iteration budget by design: it is converged when the feature stage was
         converged = converged and (converged_refinement or extra == refinement_iterations)
         P0 = P1
-    P, N, d, j, w, e = state
+    d, e = state[2], state[6]
     n_in = len(d)
     if n_in < 3:
         log.warning("ICP: only %d correspondences within %g; registration left at its last pose", n_in, dmax)
@@ -594,18 +639,23 @@ def register_twist(source_points, source_normals, target_points, target_normals,
             raise InvalidMeshError("register_twist needs refinement normals, got None")
         stages.append((P1, _check_normals(refinement_normals, len(P1), "refinement normals"), int(refinement_iterations)))
     T = np.eye(4) if init is None else _check_transform(init)
-    tree = cKDTree(Q)
+    tree = cKDTree(Q, balanced_tree=False, compact_nodes=False)
     bounded = math.isfinite(dmax)
+    limit = math.nextafter(dmax, math.inf) if bounded else math.inf
 
     def evaluate(T, P0, N0):
-        P = P0 @ T[:3, :3].T + T[:3, 3]
+        P = P0 @ T[:3, :3].T
+        P += T[:3, 3]
         N = N0 @ T[:3, :3].T
-        d, j = tree.query(P)
+        d, j = tree.query(P, distance_upper_bound=limit) if bounded else tree.query(P)
         if bounded:
             ok = d <= dmax
             P, N, d, j = P[ok], N[ok], d[ok], j[ok]
-        dots = np.einsum("ij,ij->i", N, NQ[j])
-        return P, N, d, j, np.maximum(dots, 0.0), float((np.maximum(1.0 - dots, 0.0) * d).sum())
+        dots = np.einsum("ij,ij->i", N, NQ.take(j, axis=0))
+        w = np.maximum(dots, 0.0)
+        np.subtract(1.0, dots, out=dots)
+        np.maximum(dots, 0.0, out=dots)
+        return P, N, d, j, w, float(np.dot(dots, d))
 
     iterations, converged = 0, False
     for stage, (PS, NS, budget) in enumerate(stages):
