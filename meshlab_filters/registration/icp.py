@@ -486,9 +486,9 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
         raise InvalidParameterError("refinement_normals given without refinement_points")
     lam = float(normal_scale) * float(np.linalg.norm(P0.max(axis=0) - P0.min(axis=0)))
     use_normals = lam > 0
-    # one KD-tree of the target for every iteration of both stages (unbalanced, uncompacted: faster to build,
-    # the same nearest neighbours)
-    tree = cKDTree(np.hstack([Q, lam * NQ]) if use_normals else Q, balanced_tree=False, compact_nodes=False)
+    # one KD-tree of the target for every iteration of both stages (scipy's default balanced tree: an unbalanced
+    # one builds 30 % faster but answers the ~7 queries of a registration 5-7 % slower)
+    tree = cKDTree(np.hstack([Q, lam * NQ]) if use_normals else Q)
     bounded = math.isfinite(dmax)
 
     # with a pair distance limit the tree search is bounded by it (the points with no target point that close are
@@ -639,7 +639,7 @@ def register_twist(source_points, source_normals, target_points, target_normals,
             raise InvalidMeshError("register_twist needs refinement normals, got None")
         stages.append((P1, _check_normals(refinement_normals, len(P1), "refinement normals"), int(refinement_iterations)))
     T = np.eye(4) if init is None else _check_transform(init)
-    tree = cKDTree(Q, balanced_tree=False, compact_nodes=False)
+    tree = cKDTree(Q)
     bounded = math.isfinite(dmax)
     limit = math.nextafter(dmax, math.inf) if bounded else math.inf
 
