@@ -169,6 +169,7 @@ def bench_part(frames, part, n_pairs, repeat, baseline=None, init="centroid"):
                 time={n: float(np.median(v)) for n, v in t.items()},
                 ratio={n: float(np.median(t[n] / t["o3d_same"])) for n in names},
                 cpu_ratio={n: float(np.median(c[n] / c["o3d_same"])) for n in names},
+                vs_before=float(np.median(c["ours"] / c["baseline"])) if baseline is not None else None,
                 error={n: float(np.mean(v)) for n, v in errors.items()},
                 max_error={n: float(np.max(v)) for n, v in errors.items()},
                 iterations={n: float(np.mean(v)) for n, v in iters.items() if v},
@@ -182,7 +183,7 @@ def table(rows, title, baseline_rev=None):
             + " | ours / Open3D (CPU)" + (" | before / Open3D (CPU)" if b else "")
             + " | ours error (°)" + (" | before error (°)" if b else "")
             + " | Open3D same normals (°) | Open3D raw normals (°) | ours / Open3D (error) | ours iterations"
-            + (" | max angle ours vs before (°)" if b else "") + " |")
+            + (" | ours / before (CPU) | max angle ours vs before (°)" if b else "") + " |")
     lines = [f"### {title}", "", head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         t, q, e = r["time"], r["ratio"], r["error"]
@@ -201,7 +202,7 @@ def table(rows, title, baseline_rev=None):
         cells += [f"{e['o3d_same']:.3f}", f"{e['o3d_raw']:.3f}", f"{e['ours'] / e['o3d_same']:.2f}",
                   f"{r['iterations']['ours']:.1f}"]
         if b:
-            cells.append(f"{r['baseline_difference']:.3g}")
+            cells += [f"{r['vs_before']:.2f}", f"{r['baseline_difference']:.3g}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -239,8 +240,10 @@ def main(argv=None):
     if baseline is not None:
         before = np.array([r["ratio"]["baseline"] for r in all_rows])
         berr = np.array([r["error"]["baseline"] / r["error"]["o3d_same"] for r in all_rows])
+        vs = np.array([r["vs_before"] for r in all_rows])
         summary += (f"; before ({args.baseline}): time / Open3D median {np.median(before):.2f} "
-                    f"(range {before.min():.2f}–{before.max():.2f}), error / Open3D median {np.median(berr):.2f}")
+                    f"(range {before.min():.2f}–{before.max():.2f}), error / Open3D median {np.median(berr):.2f}; "
+                    f"CPU time ours / before median {np.median(vs):.2f} (range {vs.min():.2f}–{vs.max():.2f})")
     summary += f". ({time.perf_counter() - t0:.0f} s)"
     print(summary)
     if args.out:
