@@ -204,17 +204,13 @@ def apply_transform(transformation, points) -> np.ndarray:
 
 
 def _rotation_from_vector(w) -> np.ndarray:
-    """Rotation matrix of the rotation vector ``w`` (Rodrigues), plain floats (3-vectors are too small for numpy)."""
-    x, y, z = float(w[0]), float(w[1]), float(w[2])
-    theta = math.sqrt(x * x + y * y + z * z)
+    """Rotation matrix of the rotation vector ``w`` (Rodrigues)."""
+    theta = float(np.linalg.norm(w))
     if theta < 1e-15:
         return np.eye(3)
-    x, y, z = x / theta, y / theta, z / theta
-    c, s = math.cos(theta), math.sin(theta)
-    v = 1.0 - c
-    return np.array([[c + x * x * v, x * y * v - z * s, x * z * v + y * s],
-                     [x * y * v + z * s, c + y * y * v, y * z * v - x * s],
-                     [x * z * v - y * s, y * z * v + x * s, c + z * z * v]])
+    k = w / theta
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(theta) * K + (1 - math.cos(theta)) * (K @ K)
 
 
 #: Default coarse (feature-stage) tolerance, as a multiple of ``ICPCriteria.relative_error_change``.
@@ -238,47 +234,45 @@ def _point_to_plane_step(P, Q, NQ, weights=None) -> np.ndarray:
     one update is at most :data:`MAX_STEP_ROTATION` and
     :data:`MAX_STEP_TRANSLATION` source diameters.
 
-    The normal equations and the right-hand side come from one weighted Gram
-    product of the ``(n, 7)`` matrix ``[c x n, n, b]`` (one BLAS call instead
-    of two products and a weighted copy).
+    Every floating-point operation is that of the previous version (the same
+    products and sums in the same order: a registration's poses are bit for bit
+    those of before, see ``tests/test_golden_pipeline.py``); only copies and
+    temporaries are fewer.
     """
     c = P.mean(axis=0)
     Pc = P - c
-    s = math.sqrt(float(np.einsum("ij,ij->", Pc, Pc)) / len(P))
+    s = float(np.sqrt(np.mean(np.einsum("ij,ij->i", Pc, Pc))))
     if not s > 0:
         return np.eye(4)
     Pc /= s
-    A = np.empty((len(P), 7))
+    A = np.empty((len(P), 6))
     x, y, z = Pc[:, 0], Pc[:, 1], Pc[:, 2]
     nx, ny, nz = NQ[:, 0], NQ[:, 1], NQ[:, 2]
     np.subtract(y * nz, z * ny, out=A[:, 0])
     np.subtract(z * nx, x * nz, out=A[:, 1])
     np.subtract(x * ny, y * nx, out=A[:, 2])
-    A[:, 3:6] = NQ
-    # residual of the pair along the normal, in units of s: (q - p) . n / s
-    np.einsum("ij,ij->i", Q - P, NQ, out=A[:, 6])
-    A[:, 6] /= s
-    G = (A.T * weights) @ A if weights is not None else A.T @ A
-    AtA, Atb = G[:6, :6], G[:6, 6]
-    if not math.isfinite(float(G.sum())):
+    A[:, 3:] = NQ
+    Pc = np.subtract(P, Q, out=Pc)  # the buffer is free again: P - Q
+    b = np.einsum("ij,ij->i", Pc, NQ)
+    np.negative(b, out=b)
+    b /= s
+    Aw = A if weights is None else A * weights[:, None]
+    AtA = Aw.T @ A
+    Atb = Aw.T @ b
+    if not (np.isfinite(AtA).all() and np.isfinite(Atb).all()):
         return np.eye(4)
     lam, U = np.linalg.eigh(AtA)
     top = float(lam[-1])
     if not top > 0:
         return np.eye(4)
-    if lam[0] > DEGENERATE_EIGENVALUE * top:
-        x = U @ ((U.T @ Atb) / lam)
-    else:
-        keep = lam > DEGENERATE_EIGENVALUE * top
-        x = U[:, keep] @ ((U[:, keep].T @ Atb) / lam[keep])
-    wx, wy, wz = float(x[0]), float(x[1]), float(x[2])
-    angle = math.sqrt(wx * wx + wy * wy + wz * wz)
-    w = x[:3]
+    keep = lam > DEGENERATE_EIGENVALUE * top
+    x = U[:, keep] @ ((U[:, keep].T @ Atb) / lam[keep])
+    w, tau = x[:3], x[3:] * s
+    angle = float(np.linalg.norm(w))
     if angle > MAX_STEP_ROTATION:
         w = w * (MAX_STEP_ROTATION / angle)
-    tau = x[3:6] * s
     limit = MAX_STEP_TRANSLATION * 2.0 * s
-    shift = math.sqrt(float(tau @ tau))
+    shift = float(np.linalg.norm(tau))
     if shift > limit:
         tau = tau * (limit / shift)
     R = _rotation_from_vector(w)
@@ -294,14 +288,14 @@ def _symmetric_normals(N, NQ) -> np.ndarray:
     Where the two normals cancel (``|n_i + n_j| <= 1e-9``) the target normal is kept.
     """
     m = N + NQ
-    length = np.sqrt(np.einsum("ij,ij->i", m, m))
+    length = np.linalg.norm(m, axis=1, keepdims=True)
     ok = length > 1e-9
     if ok.all():
-        m /= length[:, None]
+        m /= length
         return m
-    m[ok] /= length[ok, None]
-    m[~ok] = NQ[~ok]
-    return m
+    out = NQ.copy()
+    np.divide(m, length, out=out, where=ok)
+    return out
 
 
 def _check_criteria_and_distance(criteria, max_correspondence_distance) -> tuple["ICPCriteria", float]:
@@ -321,11 +315,11 @@ def _check_criteria_and_distance(criteria, max_correspondence_distance) -> tuple
 def _check_normals(normals, n, what):
     """``(n, 3)`` finite normals, scaled to unit length (zero rows stay zero)."""
     a = np.asarray(validate_per_vertex(normals, n, what=what, columns=3), np.float64)
-    length = np.sqrt(np.einsum("ij,ij->i", a, a))
+    length = np.linalg.norm(a, axis=1, keepdims=True)
     if (length > 0).all():
-        return a / length[:, None]
+        return a / length
     out = np.zeros_like(a)
-    np.divide(a, length[:, None], out=out, where=length[:, None] > 0)
+    np.divide(a, length, out=out, where=length > 0)
     return out
 
 
@@ -527,7 +521,8 @@ def register_icp(source_points, source_normals, target_points, target_normals, *
             w = np.maximum(dots, 0.0)
             np.subtract(1.0, dots, out=dots)
             np.maximum(dots, 0.0, out=dots)
-            return P, N, d, QJ, NJ, w, float(np.dot(dots, d))
+            dots *= d
+            return P, N, d, QJ, NJ, w, float(dots.sum())
         return P, N, d, QJ, NJ, None, float(np.abs(np.einsum("ij,ij->i", P - QJ, NJ)).sum())
 
     def iterate(T, P0, N0, max_iterations, tolerance):
@@ -655,7 +650,8 @@ def register_twist(source_points, source_normals, target_points, target_normals,
         w = np.maximum(dots, 0.0)
         np.subtract(1.0, dots, out=dots)
         np.maximum(dots, 0.0, out=dots)
-        return P, N, d, j, w, float(np.dot(dots, d))
+        dots *= d
+        return P, N, d, j, w, float(dots.sum())
 
     iterations, converged = 0, False
     for stage, (PS, NS, budget) in enumerate(stages):
