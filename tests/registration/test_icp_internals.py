@@ -1,4 +1,4 @@
-"""ICP internals of issue 15: the fused normal equations, the reported figures, bounded searches, criteria.
+"""ICP internals of issue 15: the normal equations of the step, the reported figures, bounded searches, criteria.
 
 Each test checks the fast path against an independent plain computation (brute-force nearest neighbours,
 a least-squares solve of the 6x6 system), so that a speed-up cannot change what the ICP computes.
