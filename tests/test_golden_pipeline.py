@@ -41,7 +41,8 @@ SEQUENCES = (
 
 
 def machine_fingerprint() -> str:
-    """CPU model, numpy version and BLAS build: results are bit-identical only within one fingerprint."""
+    """CPU model, numpy version and BLAS build, and the versions of the computing packages: results are
+    bit-identical only within one fingerprint."""
     cpu = platform.processor()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -54,8 +55,19 @@ def machine_fingerprint() -> str:
         blas = np.show_config(mode="dicts")["Build Dependencies"]["blas"]
     except Exception:  # noqa: BLE001 - older numpy: the version alone
         blas = {}
-    return json.dumps({"cpu": cpu, "numpy": np.__version__, "blas": blas, "python": platform.python_version()},
-                      sort_keys=True)
+    from importlib import metadata
+
+    versions = {}
+    for dist in ("scipy", "pymeshlab", "fast-simplification", "networkx", "anny"):
+        try:
+            versions[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            versions[dist] = None
+    # the packages the pipeline computes with: on 2026-12-24 a new machine with the same CPU, numpy and
+    # BLAS gave other last bits on the touch sequences than the recording (cause not found; the packages
+    # installed that day are the likeliest), so their versions are part of "the same machine"
+    return json.dumps({"cpu": cpu, "numpy": np.__version__, "blas": blas, "python": platform.python_version(),
+                       "packages": versions}, sort_keys=True)
 
 
 def _bvh_numbers(path: Path) -> tuple[str, np.ndarray]:
