@@ -918,6 +918,11 @@ def recovery_sentence(recovery: dict) -> str:
         bits.append("left and right " + " and ".join(recovery["swapped"]) + " exchanged")
     if recovery.get("limbs"):
         bits.append(", ".join(recovery["limbs"]) + " found again from the surface")
+    if recovery.get("reinitialised"):
+        bits.append(f"skeleton initialised again on the frame (it was {100 * recovery['reinitialised']:.0f} % of the "
+                    "height away from the tracked one)")
+    if recovery.get("kept_start"):
+        bits.append("the recursion's result dropped for its start (it explained the surface worse)")
     return "; ".join(bits)
 
 
@@ -944,9 +949,9 @@ def tracking_events_sentences(report: dict, stems: list | None = None) -> list:
             out.append(f"skeleton initialised automatically on {init.get('frame', s)} (well-definedness "
                        f"{init.get('score', float('nan')):.2f}" + (", through contact" if init.get("through_contact") else "")
                        + ")" + (f", tracked back {init['tracked_back']} frames to {s}" if init.get("tracked_back") else ""))
-    lost = [s for s in stems if {"moved", "swapped"} & set((frames.get(s) or {}).get("recovery") or {})]
+    lost = [s for s in stems if {"moved", "swapped", "reinitialised"} & set((frames.get(s) or {}).get("recovery") or {})]
     if lost:
-        out.append(f"the skeleton was lost and put back (moved onto the body or left/right exchanged) in "
+        out.append(f"the skeleton was lost and put back (moved onto the body, left/right exchanged or initialised again) in "
                    f"{_count(len(lost), 'frame')} of {n}: {_ranges(lost, stems)}")
     found = [s for s in stems if ((frames.get(s) or {}).get("recovery") or {}).get("limbs")]
     if found:

@@ -104,6 +104,16 @@ class TrackingOptions(Options):
         recursion's skeleton explains the surface more than 5 % worse (mean distance of the
         vertices to their nearest bone): wrong labels can drag a well-started limb onto the head
         or the trunk.
+    reinitialise : bool
+        After each frame's recursion (frames after the first), initialise the frame on its own
+        (:func:`~meshlab_filters.skeleton.initialise_from_geodesic_bands.initialise_skeleton`); when it is
+        well defined (score >= 0.8) and its joints are farther than ``reinitialise_distance`` on average
+        from the tracked ones, track the frame again from it and keep whichever skeleton explains the
+        surface better (mean vertex-to-bone distance). A lost skeleton is found again on the next
+        well-defined frame.
+    reinitialise_distance : float
+        Mean joint distance, as a fraction of the body height, above which the initialisation is tried
+        (> 0).
     recover_distance : float
         Fraction of the body height a found limb joint must differ from the prediction by to
         replace it (> 0).
@@ -142,6 +152,8 @@ class TrackingOptions(Options):
     reanchor_trunk: bool = True
     correct_sides: bool = True
     keep_better_start: bool = True
+    reinitialise: bool = True
+    reinitialise_distance: float = 0.06
     recover_distance: float = 0.04
     fused_limb_skeletons: bool = False
     segmentation: SegmentationOptions = field(default_factory=SegmentationOptions)
@@ -151,7 +163,7 @@ class TrackingOptions(Options):
         check_choice(self, "predictor", self.predictor, PREDICTORS)
         for name in ("color", "realign", "hold_second_frame", "follow_fused_extremities", "aim_at_rings",
                      "fused_limb_skeletons", "recover_limbs", "reanchor_trunk", "correct_sides",
-                     "keep_better_start"):
+                     "keep_better_start", "reinitialise"):
             object.__setattr__(self, name, check_bool(self, name, getattr(self, name)))
         for name in ("max_iterations", "fused_iterations"):
             object.__setattr__(self, name, check_int(self, name, getattr(self, name), 0))
@@ -159,6 +171,8 @@ class TrackingOptions(Options):
         object.__setattr__(self, "fused_max_correction", check_number(self, "fused_max_correction",
                                                                       self.fused_max_correction, 0.0,
                                                                       include_low=False, allow_inf=True))
+        object.__setattr__(self, "reinitialise_distance", check_number(self, "reinitialise_distance",
+                                                                      self.reinitialise_distance, 0.0, include_low=False))
         object.__setattr__(self, "recover_distance", check_number(self, "recover_distance", self.recover_distance,
                                                                   0.0, include_low=False))
         object.__setattr__(self, "realignment_inward_cosine",

@@ -296,6 +296,9 @@ class SequenceTracker:
     #: step then follows the surface's centroid).
     MOTION_BREAK = 0.15
 
+    #: Well-definedness an initialisation of the frame needs to be tried against the tracked skeleton.
+    REINITIALISE_SCORE = 0.8
+
     #: The recursion's result is dropped for the start when it explains the surface this much worse
     #: (mean vertex-to-bone distance, relative).
     KEEP_START_MARGIN = 0.05
@@ -359,6 +362,36 @@ class SequenceTracker:
                 start = found
         return start, out
 
+    def _reinitialise(self, v, f, topo: MeshTopology, result: FrameTrackingResult, recovery: dict, vertex_colors,
+                      opts: TrackingOptions) -> FrameTrackingResult:
+        """Initialise this frame on its own (thesis 4.1); when it is well defined and disagrees with the
+        tracked skeleton, track it again from there and keep whichever explains the surface better."""
+        from meshlab_filters.errors import SkeletonInitialisationError
+        from meshlab_filters.skeleton.initialise_from_geodesic_bands import initialise_skeleton
+        from meshlab_filters.tracking.find_limbs_from_extremities import explained_distance
+
+        try:
+            init = initialise_skeleton(v, f)
+        except SkeletonInitialisationError:
+            return result
+        if init.score < self.REINITIALISE_SCORE:
+            return result
+        h = result.skeleton.height()
+        candidate = init.skeleton
+        gap = float(np.linalg.norm(candidate.joints - result.skeleton.joints, axis=1).mean()) / h
+        if gap <= opts.reinitialise_distance:
+            return result
+        start = candidate.with_bone_lengths(self.reference.lengths)
+        again = track_frame(v, f, start, reference=self.reference, topology=topo, vertex_colors=vertex_colors,
+                            color_model=self.color_model, options=opts)
+        sample = v[np.linspace(0, len(v) - 1, min(len(v), 3000)).astype(np.int64)]
+        if explained_distance(sample, again.skeleton, cap=0.1 * h) < explained_distance(sample, result.skeleton, cap=0.1 * h):
+            recovery["reinitialised"] = round(gap, 4)
+            # the motion before was a lost skeleton's: predict from here on
+            self._motion_start = len(self.history)
+            return again
+        return result
+
     def skip(self, skeleton: Skeleton) -> None:
         """Record a frame tracked elsewhere (resume) or a failed frame's prediction."""
         self.history.append(skeleton)
@@ -412,6 +445,8 @@ class SequenceTracker:
                                    color_model=self.color_model, options=opts.replace(realign=False))
                 recovery["kept_start"] = round(after / before - 1, 4)
                 result = kept
+        if self.history and opts.reinitialise:
+            result = self._reinitialise(v, f, topo, result, recovery, vertex_colors, opts)
         if not self.history:
             # the reference of the sequence: frame 1's final segmentation and skeleton
             self.set_reference(v, f, result.skeleton, topology=topo)

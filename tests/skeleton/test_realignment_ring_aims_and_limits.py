@@ -162,7 +162,10 @@ def test_the_second_frame_is_not_held_to_its_start():
     frames = [generate_frame(i, motion="run", frames=40, vertices=8000) for i in (1, 2, 3)]
     init = initialise_skeleton(frames[0].vertices, frames[0].faces).skeleton
     worst = {}
-    for name, options in (("default", {}), ("held", {"hold_second_frame": True})):
+    # without the recovery from the surface (issue 18), which finds the leg again even when held
+    plain = {"recover_limbs": False, "reanchor_trunk": False, "reinitialise": False}
+    for name, options in (("default", plain), ("held", {"hold_second_frame": True, **plain}),
+                          ("held, recovery on", {"hold_second_frame": True})):
         tracker = SequenceTracker(**options)
         worst[name] = []
         for k, fr in enumerate(frames):
@@ -170,3 +173,4 @@ def test_the_second_frame_is_not_held_to_its_start():
             worst[name].append(np.linalg.norm(r.skeleton.joints - fr.skeleton.joints, axis=1).max() / fr.skeleton.height())
     assert max(worst["default"]) < 0.08, worst
     assert worst["held"][1] > 2 * worst["default"][1], "the trust region on frame 2 is what held the leg back"
+    assert max(worst["held, recovery on"]) < 0.08, worst

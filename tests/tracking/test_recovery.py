@@ -145,8 +145,40 @@ def test_tracking_recovers_within_three_frames(walk, corrupt):
     assert max(off) > 0.10, off
 
 
+def _turned_around(s):
+    """The whole skeleton turned 180 degrees about the vertical through the pelvis: the trunk is still
+    in the body and the sides agree with each other, so only a fresh initialisation can tell."""
+    from meshlab_filters.model.geometry import _skew
+
+    out = s.copy()
+    up = s["neck"] - s["pelvis"]
+    K = _skew(up / np.linalg.norm(up))
+    R = np.eye(3) + 2 * K @ K                  # 180 degrees
+    out.joints = s["pelvis"] + (s.joints - s["pelvis"]) @ R.T
+    return out
+
+
+def test_a_skeleton_turned_around_is_initialised_again(walk):
+    # frames 5-7 of this coarse hull cannot be initialised (a hand against a thigh): the skeleton is
+    # turned after frame 7, and frames 8 and 9 are well defined
+    def run(**options):
+        tr = SequenceTracker(**options)
+        for k, fr in enumerate(walk[:7]):
+            tr.track(fr.vertices, fr.faces, initial_skeleton=fr.skeleton if k == 0 else None)
+        tr.history[-1] = _turned_around(tr.history[-1])
+        return [_worst(tr.track(fr.vertices, fr.faces).skeleton, fr.skeleton) for fr in walk[7:9]], tr
+
+    worst, tr = run()
+    assert worst[-1] < 0.10, (worst, tr.recovery[-2:])
+    assert any("reinitialised" in r for r in tr.recovery[-2:]), tr.recovery[-2:]
+    off, _ = run(reinitialise=False)
+    assert max(off) > 0.10, off
+
+
 def test_bad_options():
     with pytest.raises(InvalidParameterError, match="recover_distance"):
         SequenceTracker(recover_distance=0.0)
     with pytest.raises(InvalidParameterError, match="recover_limbs"):
         SequenceTracker(recover_limbs="yes")
+    with pytest.raises(InvalidParameterError, match="reinitialise_distance"):
+        SequenceTracker(reinitialise_distance=-1.0)
