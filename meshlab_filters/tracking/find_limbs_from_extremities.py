@@ -299,7 +299,8 @@ def limb_hypotheses(vertices, skeleton: Skeleton, topology: MeshTopology, *, len
         seg = _chain_lengths(chain, L)
         d_tip = dijkstra(graph, directed=False, indices=tip, limit=1.5 * chain_len[r])
         # the limb: vertices near a shortest path from the tip to the root (not the trunk beyond)
-        limb_side = d_tip + root_d[r] <= root_d[r, tip] + path_slack * h
+        limb_idx = np.flatnonzero(d_tip + root_d[r] <= root_d[r, tip] + path_slack * h)
+        d_limb, v_limb = d_tip[limb_idx], v[limb_idx]
         targets = {chain[-1]: 0.3 * seg[-1]}
         acc = 0.0
         for j in range(len(chain) - 2, 0, -1):
@@ -310,12 +311,12 @@ def limb_hypotheses(vertices, skeleton: Skeleton, topology: MeshTopology, *, len
         joints = {}
         ok = True
         for joint, target in targets.items():
-            band = limb_side & (np.abs(d_tip - target) <= band_width * h)
-            if band.sum() < 3:
+            pts_band = v_limb[np.abs(d_limb - target) <= band_width * h]
+            if len(pts_band) < 3:
                 ok = False
                 break
-            centre = v[band].mean(axis=0)
-            radius = float(np.sqrt(((v[band] - centre) ** 2).sum(axis=1).mean()))
+            centre = pts_band.mean(axis=0)
+            radius = float(np.sqrt(((pts_band - centre) ** 2).sum(axis=1).mean()))
             if joint != chain[-1] and radius > max_band_radius * h:
                 ok = False
                 break

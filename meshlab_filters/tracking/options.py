@@ -105,7 +105,9 @@ class TrackingOptions(Options):
         vertices to their nearest bone): wrong labels can drag a well-started limb onto the head
         or the trunk.
     reinitialise : bool
-        After each frame's recursion (frames after the first), initialise the frame on its own
+        After the recursion of each frame the tracker corrected much (trunk moved back, sides
+        exchanged, a limb found 15 % of the height away, the recursion dropped) or has a part of
+        confidence below 0.5 in (frames after the first), initialise the frame on its own
         (:func:`~meshlab_filters.skeleton.initialise_from_geodesic_bands.initialise_skeleton`); when it is
         well defined (score >= 0.8) and its joints are farther than ``reinitialise_distance`` on average
         from the tracked ones, track the frame again from it and keep whichever skeleton explains the

@@ -445,17 +445,26 @@ class SequenceTracker:
                                    color_model=self.color_model, options=opts.replace(realign=False))
                 recovery["kept_start"] = round(after / before - 1, 4)
                 result = kept
-        if self.history and opts.reinitialise:
-            result = self._reinitialise(v, f, topo, result, recovery, vertex_colors, opts)
         if not self.history:
             # the reference of the sequence: frame 1's final segmentation and skeleton
             self.set_reference(v, f, result.skeleton, topology=topo)
         from meshlab_filters.tracking.confidence import part_confidence
 
         hist = self.area_history[-self.CONFIDENCE_AREA_FRAMES:]
-        result.confidence = part_confidence(v, f, result.segmentation.labels, result.skeleton,
-                                            previous=self.history[-1] if self.history else None,
-                                            area_history=np.array(hist) if hist else None, topology=topo)
+
+        def confidence(res):
+            return part_confidence(v, f, res.segmentation.labels, res.skeleton,
+                                   previous=self.history[-1] if self.history else None,
+                                   area_history=np.array(hist) if hist else None, topology=topo)
+
+        result.confidence = confidence(result)
+        if self.history and opts.reinitialise and ({"moved", "swapped", "limb_jump", "kept_start"} & set(recovery)
+                                                   or result.confidence.uncertain()):
+            # only a frame the tracker had to correct much or is unsure of is initialised on its own
+            again = self._reinitialise(v, f, topo, result, recovery, vertex_colors, opts)
+            if again is not result:
+                again.confidence = confidence(again)
+                result = again
         ratios = result.segmentation.area_ratios
         self.area_history.append(np.array([ratios[p] for p in PART_NAMES]))
         self.history.append(result.skeleton)
