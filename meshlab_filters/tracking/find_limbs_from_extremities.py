@@ -149,8 +149,7 @@ def find_extremities(vertices, skeleton: Skeleton, topology: MeshTopology, *, ra
     dist = dijkstra(graph, directed=False, indices=seeds, min_only=True)
     finite = np.isfinite(dist)
     d = np.where(finite, dist, -1.0)
-    e = topology.edges
-    mean_edge = float(np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1).mean()) if len(e) else 1.0
+    mean_edge = float(graph.data.mean()) if graph.nnz else 1.0       # each edge twice: the same mean
     rings = int(np.clip(np.ceil(radius * h / max(mean_edge, 1e-12)), 1, 80))
     peak = _neighbour_max(d, topology.adjacency, rings)
     cand = np.flatnonzero((d >= peak) & (d > min_distance * h))

@@ -458,7 +458,7 @@ class SequenceTracker:
                                    area_history=np.array(hist) if hist else None, topology=topo)
 
         result.confidence = confidence(result)
-        if self.history and opts.reinitialise and ({"moved", "swapped", "limb_jump", "kept_start"} & set(recovery)
+        if self.history and opts.reinitialise and ({"moved", "swapped"} & set(recovery)
                                                    or result.confidence.uncertain()):
             # only a frame the tracker had to correct much or is unsure of is initialised on its own
             again = self._reinitialise(v, f, topo, result, recovery, vertex_colors, opts)
