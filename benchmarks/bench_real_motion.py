@@ -47,6 +47,13 @@ SEQUENCES = (
     ("turn", "09_12", 2.5, 40, "procedural", 1.0, "y", "walk with a 210 deg turn"),
     ("jump", "02_04", 0.0, 40, "makehuman", 1.0, "y", "crouch, vertical jump (0.5 s in the air), landing"),
 )
+#: Clips never used to choose a threshold of issue 18 (the held-out check of its mechanisms), ``--held-out``.
+HELD_OUT = (
+    ("punch", "02_05", 2.0, 40, "procedural", 1.0, "y", "right-arm strikes, standing"),
+    ("arabesque", "05_04", 4.0, 40, "makehuman", 1.0, "y", "modern dance: turning steps, arms folding"),
+    ("hopturn", "01_01", 8.5, 40, "procedural", 1000.0, "z", "two-footed hops and a 180 deg turn (z up, mm)"),
+    ("jog", "02_03", 0.0, 14, "makehuman", 1.0, "y", "a straight jog, 2.6 m/s (the clip's 1.4 s)"),
+)
 HEIGHT_M = {"procedural": 1.75, "makehuman": 1.666}
 
 
@@ -184,6 +191,7 @@ def main(argv=None) -> int:
     ap.add_argument("--option", action="append", default=[], metavar="NAME=JSON",
                     help="a TrackingOptions field, e.g. recover_limbs=false (repeatable): the ablation of issue 18")
     ap.add_argument("--only", default=None, help="comma-separated sequence names (spin, wash, ...)")
+    ap.add_argument("--held-out", action="store_true", help="the clips of HELD_OUT instead (issue 18's held-out check)")
     ap.add_argument("--pictures", default=None, metavar="PNG", help="write the worst frames picture here")
     ap.add_argument("--failure-picture", default=None, metavar="PNG",
                     help="write frames around the first failure (MPJPE > 10 %%) of the worst sequence here")
@@ -197,7 +205,7 @@ def main(argv=None) -> int:
     if not mocap.is_dir():
         print(f"bench_real_motion: no mocap folder {mocap} (needs ../shared/mocap)", file=sys.stderr)
         return 2
-    seqs = [s for s in SEQUENCES if args.only is None or s[0] in args.only.split(",")]
+    seqs = [s for s in (HELD_OUT if args.held_out else SEQUENCES) if args.only is None or s[0] in args.only.split(",")]
     results = []
     print(SUMMARY_HEADER, flush=True)
     for seq in seqs:
