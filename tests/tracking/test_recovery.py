@@ -125,23 +125,31 @@ def test_recover_limbs_keeps_a_right_start(walk):
     assert limbs == () and same is fr.skeleton
 
 
+#: The tracker before issue 18: every recovery from the surface off.
+NO_RECOVERY = dict(recover_limbs=False, reanchor_trunk=False, correct_sides=False, keep_better_start=False,
+                   reinitialise=False)
+
+
+def _track_corrupted(walk, corrupt, before: int, after: int, **options):
+    """Track ``before`` frames, replace the last skeleton of the history by ``corrupt`` of it, track ``after``
+    more; the worst joint error of each of those, and the tracker."""
+    tr = SequenceTracker(**options)
+    for k, fr in enumerate(walk[:before]):
+        tr.track(fr.vertices, fr.faces, initial_skeleton=fr.skeleton if k == 0 else None)
+    tr.history[-1] = corrupt(tr.history[-1])
+    return [_worst(tr.track(fr.vertices, fr.faces).skeleton, fr.skeleton) for fr in walk[before:before + after]], tr
+
+
 @pytest.mark.parametrize("corrupt", [_swap_arms, _leg_turned_90, _shifted], ids=["arms_swapped", "leg_90", "shift_20"])
 def test_tracking_recovers_within_three_frames(walk, corrupt):
     """The issue's recovery test: one frame's skeleton in the tracker's history replaced by a wrong one
     (arms swapped, a leg turned 90 degrees, the whole skeleton shifted by 20 % of the height); within 3
     frames the worst joint is back under 10 % of the height. Without the recovery the same corruption
     stays (checked, so that this test can fail)."""
-    def run(**options):
-        tr = SequenceTracker(**options)
-        for k, fr in enumerate(walk[:4]):
-            tr.track(fr.vertices, fr.faces, initial_skeleton=fr.skeleton if k == 0 else None)
-        tr.history[-1] = corrupt(tr.history[-1])
-        return [_worst(tr.track(fr.vertices, fr.faces).skeleton, fr.skeleton) for fr in walk[4:7]], tr
-
-    worst, tr = run()
+    worst, tr = _track_corrupted(walk, corrupt, 4, 3)
     assert worst[-1] < 0.10, (worst, tr.recovery[-3:])
     assert any(tr.recovery[-3:]), tr.recovery
-    off, _ = run(recover_limbs=False, reanchor_trunk=False, correct_sides=False)
+    off, _ = _track_corrupted(walk, corrupt, 4, 3, **NO_RECOVERY)
     assert max(off) > 0.10, off
 
 
@@ -161,17 +169,10 @@ def _turned_around(s):
 def test_a_skeleton_turned_around_is_initialised_again(walk):
     # frames 5-7 of this coarse hull cannot be initialised (a hand against a thigh): the skeleton is
     # turned after frame 7, and frames 8 and 9 are well defined
-    def run(**options):
-        tr = SequenceTracker(**options)
-        for k, fr in enumerate(walk[:7]):
-            tr.track(fr.vertices, fr.faces, initial_skeleton=fr.skeleton if k == 0 else None)
-        tr.history[-1] = _turned_around(tr.history[-1])
-        return [_worst(tr.track(fr.vertices, fr.faces).skeleton, fr.skeleton) for fr in walk[7:9]], tr
-
-    worst, tr = run()
+    worst, tr = _track_corrupted(walk, _turned_around, 7, 2)
     assert worst[-1] < 0.10, (worst, tr.recovery[-2:])
     assert any("reinitialised" in r for r in tr.recovery[-2:]), tr.recovery[-2:]
-    off, _ = run(reinitialise=False)
+    off, _ = _track_corrupted(walk, _turned_around, 7, 2, reinitialise=False)
     assert max(off) > 0.10, off
 
 
