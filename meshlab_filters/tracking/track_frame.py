@@ -231,6 +231,12 @@ def trusted_ring_parts(seg: SegmentationResult, topology: MeshTopology, *, min_c
     return tuple(out)
 
 
+def _surface_sample(v, n: int = 3000) -> np.ndarray:
+    """``n`` of the frame's vertices, evenly by index: where skeletons are compared
+    (:func:`~meshlab_filters.tracking.find_limbs_from_extremities.explained_distance`)."""
+    return v[np.linspace(0, len(v) - 1, min(len(v), n)).astype(np.int64)]
+
+
 def _limbs_fused(seg: SegmentationResult) -> bool:
     return any(set(g) != {"l_leg", "r_leg"} for g in seg.fused_regions)
 
@@ -246,6 +252,13 @@ def _within_reach(skel: Skeleton, start: Skeleton, reach: float, lengths: dict) 
 
 class SequenceTracker:
     """Track a sequence frame by frame, in memory.
+
+    Each frame after the first starts from the motion prediction checked against the frame's surface
+    (issue 18; each step a switch of :class:`TrackingOptions`): the trunk put back on the body when it
+    left it, swapped sides exchanged, free limbs found again from their geodesic extremities; after the
+    recursion, its result is dropped for its start when it explains the surface worse, and a frame the
+    tracker had to correct much or is unsure of is initialised on its own and tracked again from there
+    when that explains the surface better. What was done is in :attr:`recovery`.
 
     Parameters
     ----------
@@ -267,6 +280,9 @@ class SequenceTracker:
         Frame 1's templates and bone lengths, once the first frame is tracked.
     history : list of Skeleton
         The final skeleton of every frame so far.
+    recovery : list of dict
+        Per frame tracked here, what its start was corrected by (``moved``, ``swapped``, ``limbs``,
+        ``limb_jump``, ``kept_start``, ``reinitialised``; empty: nothing).
     area_history : list of (15,) ndarray
         Area ratio of each part (part order) of every frame tracked here (the
         reference of the confidence's ``area`` signal: the median of the last
@@ -327,7 +343,6 @@ class SequenceTracker:
         self.reference = realignment_reference(vertices, labels, skeleton, vertex_areas=topo.vertex_areas)
         if self.options.recover_limbs or self.options.reanchor_trunk:
             from meshlab_filters.tracking.find_limbs_from_extremities import calibrated_band_distances
-
             from meshlab_filters.tracking.reanchor_trunk import centroid_offset
 
             self.band_distances = calibrated_band_distances(np.asarray(vertices, np.float64), skeleton, topo,
@@ -377,14 +392,13 @@ class SequenceTracker:
         if init.score < self.REINITIALISE_SCORE:
             return result
         h = result.skeleton.height()
-        candidate = init.skeleton
-        gap = float(np.linalg.norm(candidate.joints - result.skeleton.joints, axis=1).mean()) / h
+        gap = float(np.linalg.norm(init.skeleton.joints - result.skeleton.joints, axis=1).mean()) / h
         if gap <= opts.reinitialise_distance:
             return result
-        start = candidate.with_bone_lengths(self.reference.lengths)
+        start = init.skeleton.with_bone_lengths(self.reference.lengths)
         again = track_frame(v, f, start, reference=self.reference, topology=topo, vertex_colors=vertex_colors,
                             color_model=self.color_model, options=opts)
-        sample = v[np.linspace(0, len(v) - 1, min(len(v), 3000)).astype(np.int64)]
+        sample = _surface_sample(v)
         if explained_distance(sample, again.skeleton, cap=0.1 * h) < explained_distance(sample, result.skeleton, cap=0.1 * h):
             recovery["reinitialised"] = round(gap, 4)
             # the motion before was a lost skeleton's: predict from here on
@@ -435,7 +449,7 @@ class SequenceTracker:
             from meshlab_filters.tracking.find_limbs_from_extremities import explained_distance
 
             h = start.height()
-            sample = v[np.linspace(0, len(v) - 1, min(len(v), 3000)).astype(np.int64)]
+            sample = _surface_sample(v)
             before = explained_distance(sample, start, cap=0.1 * h)
             after = explained_distance(sample, result.skeleton, cap=0.1 * h)
             if after > before * (1 + self.KEEP_START_MARGIN):
