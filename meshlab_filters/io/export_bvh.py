@@ -361,13 +361,9 @@ def export_run_bvh(out_dir, path, *, fps: float | None = None, unit: str | None 
     if fps is not None and (not np.isfinite(fps) or not fps > 0):
         raise BVHExportError(f"expected a frame rate > 0, got {fps}")
     run = load_run(out_dir)
-    stems = [s for s in run.stems if s in run.skeletons]
+    stems = run.stems_with_skeletons(left_out="left out of the BVH")
     if not stems:
         raise InvalidSkeletonError(f"{out_dir}: no readable skeletons/*.json to export")
-    missing = [s for s in run.stems if s not in run.skeletons]
-    if missing:
-        log.warning("%d frames have no skeleton and are left out of the BVH: %s", len(missing),
-                    ", ".join(missing[:5]) + (", ..." if len(missing) > 5 else ""))
     skeletons = [run.skeletons[s] for s in stems]
     if fps is None:
         fps = 10.0
@@ -381,8 +377,9 @@ def export_run_bvh(out_dir, path, *, fps: float | None = None, unit: str | None 
              f"offsets in {unit} (meshes in {mesh_unit}, x{scale:g})" if unit else "offsets in the meshes' unit")
     from meshlab_filters.io.run_folder import record_stage
 
+    left_out = [s for s in run.stems if s not in run.skeletons]
     record_stage(out_dir, "export-bvh", parameters={"frame_rate": fps, "unit": unit, "mesh_unit": mesh_unit},
-                 seconds=time.perf_counter() - t_start, summary={"frames": len(stems), "left_out": missing},
+                 seconds=time.perf_counter() - t_start, summary={"frames": len(stems), "left_out": left_out},
                  outputs=[path])
     return motion
 

@@ -287,6 +287,17 @@ class Run:
                                f"{', ...' if len(self.stems) > 3 else ''})") from None
         return self.frames[key]
 
+    def stems_with_skeletons(self, *, left_out: str | None = None) -> list:
+        """The stems that have a skeleton, in order; with ``left_out`` (``"left out of the BVH"``), the
+        frames without one, when others have one, are said in a warning ("3 frames have no skeleton and
+        are <left_out>: ...")."""
+        stems = [s for s in self.stems if s in self.skeletons]
+        missing = [s for s in self.stems if s not in self.skeletons]
+        if missing and stems and left_out:
+            log.warning("%d frames have no skeleton and are %s: %s", len(missing), left_out,
+                        ", ".join(missing[:5]) + (", ..." if len(missing) > 5 else ""))
+        return stems
+
     @property
     def input_dir(self) -> Path | None:
         """The folder of input frames ``report.json`` names (track or run-preset stage), if any."""

@@ -527,13 +527,9 @@ def transfer_motion(out_dir, dest, *, body: str = "procedural", animation: str =
     size = int(size)
     run = load_run(out_dir)
     dest = _check_dest(run, Path(dest).absolute())
-    stems = [s for s in run.stems if s in run.skeletons]
+    stems = run.stems_with_skeletons(left_out="not replayed")
     if not stems:
         raise TransferError(f"{run.path}: no readable skeletons/*.json; expected a run with tracked frames")
-    missing = [s for s in run.stems if s not in run.skeletons]
-    if missing:
-        log.warning("%d frames have no skeleton and are not replayed: %s", len(missing),
-                    ", ".join(missing[:5]) + (", ..." if len(missing) > 5 else ""))
     if stems[0] != run.stems[0]:
         log.warning("the run's first frame %s has no skeleton: the motion is replayed from %s, and the run's "
                     "rotations (relative to its first frame) may not fit", run.stems[0], stems[0])

@@ -442,10 +442,7 @@ def _classify(G, leaves, tip_vertices, tip_dist, diagnostics=None):
         s_rest = set(path(leaves[rest[0]], leaves[rest[1]])) | set(path(leaves[rest[0]], leaves[rest[2]]))
         if s_pair & s_rest:
             continue
-        p = path(leaves[i], leaves[rest[0]])
-        a = max(k for k, u in enumerate(p) if u in s_pair)
-        b = min(k for k, u in enumerate(p) if u in s_rest)
-        bridge = sum(G.edges[p[k], p[k + 1]]["length"] for k in range(a, b))
+        bridge = _bridge_length(G, path(leaves[i], leaves[rest[0]]), s_pair, s_rest)
         if best is None or bridge > best[0]:
             best = (bridge, (i, j), rest)
     if best is None or best[0] <= 0:
@@ -471,6 +468,14 @@ def _classify(G, leaves, tip_vertices, tip_dist, diagnostics=None):
     return head, ha, hb, fa, fb
 
 
+def _bridge_length(G, p, first: set, second: set) -> float:
+    """Length of path ``p`` between its last node on the path set ``first`` and its first on ``second``:
+    the internal path (the torso) that separates two groups of extremities."""
+    a = max(k for k, u in enumerate(p) if u in first)
+    b = min(k for k, u in enumerate(p) if u in second)
+    return sum(G.edges[p[k], p[k + 1]]["length"] for k in range(a, b))
+
+
 def _classify_one_arm(G, leaves, tip_vertices, tip_dist, diagnostics=None):
     """Four extremities (one arm lying along the body): (head, hand, foot_a, foot_b) indices into ``leaves``.
 
@@ -487,10 +492,7 @@ def _classify_one_arm(G, leaves, tip_vertices, tip_dist, diagnostics=None):
         pr = set(nx.shortest_path(G, leaves[rest[0]], leaves[rest[1]], weight="length"))
         if pa & pr:
             continue
-        p = nx.shortest_path(G, leaves[i], leaves[rest[0]], weight="length")
-        a = max(k for k, u in enumerate(p) if u in pa)
-        b = min(k for k, u in enumerate(p) if u in pr)
-        bridge = sum(G.edges[p[k], p[k + 1]]["length"] for k in range(a, b))
+        bridge = _bridge_length(G, nx.shortest_path(G, leaves[i], leaves[rest[0]], weight="length"), pa, pr)
         if best is None or bridge > best[0]:
             best = (bridge, (i, j), rest)
     if best is None or best[0] <= 0:
