@@ -436,6 +436,9 @@ class _TrackingRun:
         self.known: dict[int, Skeleton] = {}
         # area ratios (part order, rounded as in report.json) of the tracked frames: the confidence's history
         self.known_areas: dict[int, np.ndarray] = {}
+        # their recovery records and surface centroids (report.json): the rest of the tracker's state
+        self.known_recovery: dict[int, dict] = {}
+        self.known_centroid: dict[int, list] = {}
         # Loading, checking and the preset do not depend on other frames: with
         # workers > 1 they run ahead on a process pool while frames are tracked in order.
         self.pool = None
@@ -494,8 +497,14 @@ class _TrackingRun:
                 e = output.frame_entry(stem) or {}
                 if "area_ratios" in e:
                     self.known_areas[k] = np.array([float(e["area_ratios"][p]) for p in PART_NAMES])
-        tracker.history = [self.known[k] for k in sorted(self.known) if k < i]
-        tracker.area_history = [self.known_areas[k] for k in sorted(self.known_areas) if k < i]
+                self.known_recovery[k] = e.get("recovery") or {}
+                if e.get("centroid") is not None:
+                    self.known_centroid[k] = e["centroid"]
+        before = sorted(k for k in self.known if k < i)
+        tracker.resume([self.known[k] for k in before],
+                       area_history=[self.known_areas[k] for k in sorted(self.known_areas) if k < i],
+                       recovery=[self.known_recovery.get(k) or {} for k in before],
+                       last_centroid=self.known_centroid.get(i - 1))
 
     def prefetch(self, i: int) -> None:
         """Submit the preparation of frame ``i`` and the next ones still to do to the pool
@@ -599,6 +608,10 @@ class _TrackingRun:
             raise
         self.known[i] = result.skeleton
         self.known_areas[i] = np.array([round(float(x), 6) for x in tracker.area_history[-1]])
+        self.known_recovery[i] = tracker.recovery[-1] if tracker.recovery else {}
+        centroid = tracker.last_centroid
+        if centroid is not None:
+            self.known_centroid[i] = [float(x) for x in centroid]
         t3 = time.perf_counter()
         from meshlab_filters.segmentation.segment_by_skeleton import part_colors
 
@@ -627,6 +640,7 @@ class _TrackingRun:
                 "missing_parts": list(seg.missing_parts), "realignments": result.iterations,
                 "moves": [round(m, 5) for m in result.moves], "converged": result.converged,
                 **({"recovery": tracker.recovery[-1]} if tracker.recovery and tracker.recovery[-1] else {}),
+                **({"centroid": self.known_centroid[i]} if i in self.known_centroid else {}),
                 **({"initialisation": initialisation} if initialisation else {}),
                 **({"confidence": conf["confidence"], "confidence_weakest": {p: w for p, w in conf["weakest"].items() if w},
                     "uncertain_parts": list(result.confidence.uncertain())} if conf is not None else {}),

@@ -411,6 +411,39 @@ class SequenceTracker:
         self.history.append(skeleton)
         self._last_centroid = None
 
+    #: Recovery records after which the motion before the frame is not predicted from.
+    MOTION_BREAK_KEYS = frozenset({"moved", "swapped", "limb_jump", "reinitialised"})
+
+    @property
+    def last_centroid(self) -> np.ndarray | None:
+        """Area-weighted centroid of the last tracked frame's surface (``None`` after a skipped frame)."""
+        return None if self._last_centroid is None else self._last_centroid.copy()
+
+    def resume(self, history, *, area_history=(), recovery=(), last_centroid=None) -> None:
+        """Carry on a sequence whose frames so far are known (read back from a run's outputs).
+
+        Sets the whole state the next :meth:`track` depends on besides the reference, so that a run
+        resumed after frame k tracks frame k + 1 exactly as an uninterrupted run does.
+
+        Parameters
+        ----------
+        history : sequence of Skeleton
+            The skeletons of the frames so far, in order.
+        area_history : sequence of (15,) array_like
+            Their area ratios (part order), for the confidence.
+        recovery : sequence of dict
+            Their ``recovery`` records (``{}`` where nothing was corrected): where the motion history
+            was broken last.
+        last_centroid : (3,) array_like, optional
+            :attr:`last_centroid` after the last of them (``None``: unknown, as after a failed frame).
+        """
+        self.history = list(history)
+        self.area_history = [np.asarray(a, np.float64) for a in area_history]
+        self.recovery = [dict(r or {}) for r in recovery]
+        breaks = [i for i, r in enumerate(self.recovery) if self.MOTION_BREAK_KEYS & set(r)]
+        self._motion_start = max(breaks, default=0)
+        self._last_centroid = None if last_centroid is None else np.asarray(last_centroid, np.float64).copy()
+
     def track(self, vertices, faces, *, initial_skeleton: Skeleton | None = None, vertex_colors=None) -> FrameTrackingResult:
         """Track the next frame; ``initial_skeleton`` is required (and only used) for the first frame."""
         v, f = validate_mesh(vertices, faces)
@@ -440,7 +473,7 @@ class SequenceTracker:
         if self.history and (opts.recover_limbs or opts.reanchor_trunk or opts.correct_sides):
             start, recovery = self._recover(v, start, topo, opts)
         self.recovery.append(recovery)
-        if {"moved", "swapped", "limb_jump"} & set(recovery):
+        if (self.MOTION_BREAK_KEYS - {"reinitialised"}) & set(recovery):
             # the motion before this frame was a wrong skeleton's: predict from here on
             self._motion_start = len(self.history)
         result = track_frame(v, f, start, reference=self.reference, previous=self.history[-1] if self.history else None,

@@ -122,6 +122,32 @@ def test_sigkill_during_track_and_register_then_resume_is_identical(sequence, tm
             assert a[k] == b[k], k
 
 
+@pytest.mark.parametrize("first", [1, 2, 5])
+def test_resume_after_any_frame_is_identical(sequence, tmp_path, first):
+    """A run stopped after frame ``first`` and resumed gives the uninterrupted run's outputs, bit for bit.
+
+    Frame 2 starts from frame 1 moved with the surface's centroid, and a frame after a motion break
+    (a limb found far away, the trunk moved back) predicts only from the frames after the break: a
+    resumed run reads both back from report.json (a resume after frame 1 once lost the centroid)."""
+    init = str(sequence / "gt" / "skeletons" / "frame_0001.json")
+    ref = tmp_path / "ref"
+    assert main(["track", str(sequence / "frames"), "--out", str(ref), "--skeleton", init]) == 0
+    part = tmp_path / "arriving"
+    part.mkdir()
+    frames = sorted((sequence / "frames").glob("*.ply"))
+    for f in frames[:first]:
+        shutil.copy(f, part / f.name)
+    out = tmp_path / "out"
+    assert main(["track", str(part), "--out", str(out), "--skeleton", init]) == 0
+    for f in frames[first:]:
+        shutil.copy(f, part / f.name)
+    assert main(["track", str(part), "--out", str(out), "--skeleton", init]) == 0
+    a, b = _outputs(ref), _outputs(out)
+    assert a.keys() == b.keys()
+    for k in a:
+        assert a[k] == b[k], k
+
+
 def test_disk_full_leaves_no_half_written_file_and_the_run_resumes(sequence, tmp_path, monkeypatch):
     import meshlab_filters.io.atomic as atomic
 
