@@ -77,6 +77,9 @@ def evaluate(d: Path, *, predictor: str = "bezier", **options) -> dict:
     for fr, r in zip(frames, rows):
         r["height"] = fr["s"].height()
         r["mm_per_unit"] = 1000.0 / scale
+        # issue 18's last target: how far the farthest tracked joint is outside the mesh's bounding box
+        j = r["skeleton"].joints
+        r["outside_box"] = float(np.maximum(np.maximum(fr["v"].min(0) - j, j - fr["v"].max(0)), 0).max() / r["height"])
     return dict(frames=frames, rows=rows, oracle=orc)
 
 
@@ -94,13 +97,15 @@ def summary_row(seq, res) -> str:
             f"{_pct(_mean(o['strict'] for o in orc))} | {_pct(_mean(r['jmean'] for r in rows))} "
             f"({statistics.mean(mm):.0f}) | {_pct(rows[worst]['jmean'])} (frame {worst + 1}) | "
             f"{_pct(rows[wj]['jmax'])} ({rows[wj]['worst_joint']}, frame {wj + 1}) | "
-            f"{bad[0] + 1 if bad else '–'} | {sum(bool(r['lost']) for r in rows)} | "
-            f"{statistics.median(r['seconds'] for r in rows):.2f} |")
+            f"{bad[0] + 1 if bad else '–'} | {sum(r['jmax'] > 0.10 for r in rows)} | "
+            f"{sum(r['outside_box'] > 0 for r in rows)} ({_pct(max(r['outside_box'] for r in rows))}) | "
+            f"{sum(bool(r['lost']) for r in rows)} | {statistics.median(r['seconds'] for r in rows):.2f} |")
 
 
 SUMMARY_HEADER = ("| sequence | clip window | body | frames (fused) | core % | strict % | oracle core / strict % "
                   "| MPJPE % of height (mm) | worst frame MPJPE % | worst joint % | first frame MPJPE > 10 % "
-                  "| frames with a part lost | s/frame |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+                  "| frames with a joint > 10 % | frames with a joint outside the box (farthest %) "
+                  "| frames with a part lost | s/frame |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
 
 
 def frame_table(seq, res) -> str:
@@ -221,7 +226,7 @@ def main(argv=None) -> int:
     if args.failure_picture:
         failure_picture(Path(args.failure_picture), results)
     if args.json:
-        keep = ("stem", "core", "strict", "fused", "jmean", "jmax", "worst_joint", "lost", "seconds", "height",
+        keep = ("stem", "core", "strict", "fused", "jmean", "jmax", "worst_joint", "lost", "seconds", "height", "outside_box",
                 "mm_per_unit")
         from meshlab_filters.io.atomic import atomic_write_text
 

@@ -10,7 +10,8 @@ replaced by a wrong one, and frames K+1..K+3 are tracked from it:
 
 The table gives the worst joint error (% of height) in each of the three frames, with the recovery
 mechanisms on (the defaults) and off (``recover_limbs``, ``reanchor_trunk``, ``correct_sides``,
-``keep_better_start``, ``reinitialise`` all False: the tracker before issue 18). Target: back under 10 % within 3 frames.
+``keep_better_start``, ``reinitialise``, ``keep_limbs_inside``, ``pull_tips_inside`` all False: the tracker before
+issue 18). Target: back under 10 % within 3 frames.
 A second table gives the seconds per frame of the first K frames, on and off, in the same run.
 
 Usage::
@@ -33,7 +34,7 @@ from meshlab_filters.model.body_model import JOINT_INDEX
 from meshlab_filters.tracking.track_frame import SequenceTracker
 
 OFF = dict(recover_limbs=False, reanchor_trunk=False, correct_sides=False, keep_better_start=False,
-           reinitialise=False)
+           reinitialise=False, keep_limbs_inside=False, pull_tips_inside=False)
 
 
 def swap_arms(s):

@@ -6,7 +6,8 @@ Usage::
 
 ``DIR`` holds the real-motion sequences of ``bench_real_motion.py``. Each round tracks the first
 ``--frames`` frames of every sequence with the defaults, then with ``recover_limbs``, ``reanchor_trunk``,
-``correct_sides``, ``keep_better_start`` and ``reinitialise`` off (the tracker before issue 18), from the
+``correct_sides``, ``keep_better_start``, ``reinitialise``, ``keep_limbs_inside`` and ``pull_tips_inside`` off
+(the tracker before issue 18), from the
 true first skeleton; the median over rounds of the seconds per frame is printed with their ratio.
 Loading is not timed.
 """

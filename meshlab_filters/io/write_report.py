@@ -923,6 +923,11 @@ def recovery_sentence(recovery: dict) -> str:
                     "height away from the tracked one)")
     if recovery.get("kept_start"):
         bits.append("the recursion's result dropped for its start (it explained the surface worse)")
+    if recovery.get("inside"):
+        bits.append(", ".join(recovery["inside"]) + " placed back inside the body (out by "
+                    + ", ".join(f"{100 * d:.0f} %" for d in recovery["inside"].values()) + " of the height)")
+    if recovery.get("tips_inside"):
+        bits.append(", ".join(recovery["tips_inside"]) + " pulled back onto the surface")
     return "; ".join(bits)
 
 
@@ -957,6 +962,10 @@ def tracking_events_sentences(report: dict, stems: list | None = None) -> list:
     if found:
         out.append(f"limbs found again from the surface (their prediction was off) in {_count(len(found), 'frame')} "
                    f"of {n}: {_ranges(found, stems)}")
+    inside = [s for s in stems if ((frames.get(s) or {}).get("recovery") or {}).get("inside")]
+    if inside:
+        out.append(f"limbs that left the body placed back inside in {_count(len(inside), 'frame')} of {n}: "
+                   f"{_ranges(inside, stems)}")
     unc = [s for s in stems if (frames.get(s) or {}).get("uncertain_parts")]
     if unc:
         from collections import Counter

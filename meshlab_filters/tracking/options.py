@@ -119,6 +119,18 @@ class TrackingOptions(Options):
     recover_distance : float
         Fraction of the body height a found limb joint must differ from the prediction by to
         replace it (> 0).
+    keep_limbs_inside : bool
+        After each frame's recursion (frames after the first), a limb whose bones leave the closed
+        surface by more than ``inside_tolerance`` is placed as the frame's start, the previous frame
+        (carried by the limb's root) or its extremity places it, whichever is inside and explains the
+        surface near it best (:func:`~meshlab_filters.tracking.keep_limbs_inside.keep_limbs_inside`). The
+        frame's labels stay the recursion's; the next frame starts from the corrected skeleton.
+    inside_tolerance : float
+        Fraction of the body height a limb may be outside the surface by (reconstruction noise) (>= 0).
+    pull_tips_inside : bool
+        Every tracked frame's tip joints (top of the head, hand tips, toes) that lie outside the
+        surface are moved back along their bone onto it
+        (:func:`~meshlab_filters.tracking.keep_limbs_inside.pull_tips_inside`).
     fused_limb_skeletons : bool
         When limbs are fused, re-extract the skeletons of the touching limbs
         from geodesic bands (thesis 4.3.1,
@@ -157,6 +169,9 @@ class TrackingOptions(Options):
     reinitialise: bool = True
     reinitialise_distance: float = 0.06
     recover_distance: float = 0.04
+    keep_limbs_inside: bool = True
+    inside_tolerance: float = 0.02
+    pull_tips_inside: bool = True
     fused_limb_skeletons: bool = False
     segmentation: SegmentationOptions = field(default_factory=SegmentationOptions)
     realignment: RealignmentOptions = field(default_factory=_tracking_realignment)
@@ -165,7 +180,7 @@ class TrackingOptions(Options):
         check_choice(self, "predictor", self.predictor, PREDICTORS)
         for name in ("color", "realign", "hold_second_frame", "follow_fused_extremities", "aim_at_rings",
                      "fused_limb_skeletons", "recover_limbs", "reanchor_trunk", "correct_sides",
-                     "keep_better_start", "reinitialise"):
+                     "keep_better_start", "reinitialise", "keep_limbs_inside", "pull_tips_inside"):
             object.__setattr__(self, name, check_bool(self, name, getattr(self, name)))
         for name in ("max_iterations", "fused_iterations"):
             object.__setattr__(self, name, check_int(self, name, getattr(self, name), 0))
@@ -175,6 +190,7 @@ class TrackingOptions(Options):
                                                                       include_low=False, allow_inf=True))
         object.__setattr__(self, "reinitialise_distance", check_number(self, "reinitialise_distance",
                                                                       self.reinitialise_distance, 0.0, include_low=False))
+        object.__setattr__(self, "inside_tolerance", check_number(self, "inside_tolerance", self.inside_tolerance, 0.0))
         object.__setattr__(self, "recover_distance", check_number(self, "recover_distance", self.recover_distance,
                                                                   0.0, include_low=False))
         object.__setattr__(self, "realignment_inward_cosine",

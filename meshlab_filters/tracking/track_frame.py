@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from meshlab_filters.errors import InvalidSkeletonError
-from meshlab_filters.model.body_model import PART_NAMES
+from meshlab_filters.model.body_model import JOINT_INDEX, PART_NAMES
 from meshlab_filters.skeleton.predict_motion import predict_skeleton
 from meshlab_filters.skeleton.realign_to_segmentation import (DISTAL_PART, RealignmentReference, realign_skeleton,
                                                               realignment_reference)
@@ -49,7 +49,9 @@ class FrameTrackingResult:
     skeleton : Skeleton
         The final skeleton.
     segmentation : SegmentationResult
-        Segmentation made with the final skeleton.
+        Segmentation made with the final skeleton (in :class:`SequenceTracker`: with the recursion's, before
+        a limb that left the surface was placed again and tips were pulled onto it;
+        see :mod:`~meshlab_filters.tracking.keep_limbs_inside`).
     start : Skeleton
         The skeleton the recursion started from (prediction or initial).
     iterations : int
@@ -406,6 +408,39 @@ class SequenceTracker:
             return again
         return result
 
+    def _keep_inside(self, v, f, topo: MeshTopology, result: FrameTrackingResult, start: Skeleton, recovery: dict,
+                     opts: TrackingOptions) -> FrameTrackingResult:
+        """Limbs that left the surface placed again (the labels kept); tips pulled onto the surface."""
+        from meshlab_filters.tracking.keep_limbs_inside import keep_limbs_inside, pull_tips_inside
+
+        skeleton = result.skeleton
+        if opts.keep_limbs_inside:
+            def found():
+                from meshlab_filters.tracking.find_limbs_from_extremities import limb_hypotheses
+
+                hyp = limb_hypotheses(v, start, topo, lengths=self.reference.lengths, band_distances=self.band_distances)
+                if not hyp:
+                    return []
+                sk = start.copy()
+                for hy in hyp.values():
+                    for j, p in hy.joints.items():
+                        sk.joints[JOINT_INDEX[j]] = p
+                return [sk.with_bone_lengths(self.reference.lengths)]
+
+            skeleton, moved = keep_limbs_inside(v, f, skeleton, [start, self.history[-1], found], topo,
+                                                tolerance=opts.inside_tolerance)
+            if moved:
+                recovery["inside"] = moved
+                # the frame's labels stay the recursion's (segmenting again around a limb placed from
+                # another pose labels worse: measured on the real-motion clips); the skeleton carries on
+                result.skeleton = skeleton
+        if opts.pull_tips_inside:
+            pulled, tips = pull_tips_inside(v, f, result.skeleton, topo)
+            if tips:
+                recovery["tips_inside"] = list(tips)
+                result.skeleton = pulled
+        return result
+
     def skip(self, skeleton: Skeleton) -> None:
         """Record a frame tracked elsewhere (resume) or a failed frame's prediction."""
         self.history.append(skeleton)
@@ -512,6 +547,11 @@ class SequenceTracker:
             if again is not result:
                 again.confidence = confidence(again)
                 result = again
+        if self.history and (opts.keep_limbs_inside or opts.pull_tips_inside):
+            tracked = result.skeleton
+            result = self._keep_inside(v, f, topo, result, start, recovery, opts)
+            if result.skeleton is not tracked:
+                result.confidence = confidence(result)
         ratios = result.segmentation.area_ratios
         self.area_history.append(np.array([ratios[p] for p in PART_NAMES]))
         self.history.append(result.skeleton)

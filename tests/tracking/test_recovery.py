@@ -127,7 +127,7 @@ def test_recover_limbs_keeps_a_right_start(walk):
 
 #: The tracker before issue 18: every recovery from the surface off.
 NO_RECOVERY = dict(recover_limbs=False, reanchor_trunk=False, correct_sides=False, keep_better_start=False,
-                   reinitialise=False)
+                   reinitialise=False, keep_limbs_inside=False, pull_tips_inside=False)
 
 
 def _track_corrupted(walk, corrupt, before: int, after: int, **options):

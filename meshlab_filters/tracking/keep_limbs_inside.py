@@ -1,0 +1,254 @@
+"""Keep the tracked skeleton inside the body: limbs that leave the surface are placed again, tips pulled in.
+
+A joint of a body lies inside its surface. When the recursion or a wrong label
+drags a limb off its segment (an arm swung out into the air during a spin, a
+forearm folded outward while the hand rests on the chest), the limb's bones
+leave the surface: the skeleton then explains no surface there, which
+:func:`~meshlab_filters.tracking.find_limbs_from_extremities.explained_distance`
+alone does not see. :func:`keep_limbs_inside` measures, per limb, how far its
+bone samples are outside the closed surface and, for a limb that is out by
+more than a tolerance, tries the limb as other skeletons of the frame place it
+(the frame's start, the previous frame's pose carried by the limb's root, the
+limb re-extracted from its extremity), keeping the one that is inside and
+explains the surface near it best. :func:`pull_tips_inside` then moves each tip
+joint (top of the head, hand tips, toes) that is still outside back along its
+bone onto the surface: a tip is the end of a protrusion, never beyond it.
+
+References
+----------
+.. [1] N. S. Lee, "Structural and Temporal Analysis for Time-Varying-Meshes",
+   Master's thesis, University of Tokyo, 2008, chapter 4 (the skeleton runs
+   inside the mesh; its joints are placed from the surface around them).
+.. [2] A. Jacobson, L. Kavan, O. Sorkine-Hornung, "Robust inside-outside
+   segmentation using generalized winding numbers", SIGGRAPH 2013.
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from meshlab_filters.errors import InvalidParameterError
+from meshlab_filters.model.body_model import JOINT_INDEX
+from meshlab_filters.model.skeleton import Skeleton
+from meshlab_filters.model.topology import MeshTopology
+from meshlab_filters.tracking.find_limbs_from_extremities import LIMB_CHAINS, explained_distance
+
+log = logging.getLogger(__name__)
+
+__all__ = ["TIP_JOINTS", "limb_outside_depth", "keep_limbs_inside", "pull_tips_inside"]
+
+#: The tip joint of each chain and the joint its bone starts at.
+TIP_JOINTS: dict[str, str] = {"head_top": "neck", "l_hand_tip": "l_wrist", "r_hand_tip": "r_wrist",
+                              "l_toe": "l_ankle", "r_toe": "r_ankle"}
+_T = np.array([0.25, 0.5, 0.75, 1.0])
+_ARMS_AND_LEGS = ("l_arm", "r_arm", "l_leg", "r_leg")
+
+
+def _chain_samples(points_of_chain: np.ndarray) -> np.ndarray:
+    """Points along a chain's bones (the root excluded, every joint after it included): (4 (k - 1), 3)."""
+    a, b = points_of_chain[:-1], points_of_chain[1:]
+    return (a[:, None, :] + _T[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
+
+
+def _outside_depth(points, vertices, faces, topology: MeshTopology) -> np.ndarray:
+    """Distance of each point to the nearest vertex when it is outside the closed surface, 0 inside."""
+    from meshlab_filters.tracking.confidence import inside_surface
+
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    depth = np.zeros(len(points))
+    if not len(points):
+        return depth
+    out = np.flatnonzero(~inside_surface(points, vertices, faces, topology))
+    step = max(1, (1 << 22) // max(len(vertices), 1))      # a few points outside: brute force, bounded memory
+    for i in range(0, len(out), step):
+        k = out[i:i + step]
+        d2 = ((points[k, None, :] - vertices[None, :, :]) ** 2).sum(-1)
+        depth[k] = np.sqrt(d2.min(axis=1))
+    return depth
+
+
+def _check_tolerance(name: str, value: float) -> float:
+    if not (np.isfinite(value) and value >= 0):
+        raise InvalidParameterError(f"{name} must be a finite fraction of the body height >= 0, got {value!r}")
+    return float(value)
+
+
+def limb_outside_depth(vertices, faces, skeleton: Skeleton, topology: MeshTopology, *,
+                       limbs=_ARMS_AND_LEGS) -> dict[str, float]:
+    """How far each limb's bones leave the surface, as a fraction of the body height.
+
+    Parameters
+    ----------
+    vertices : (n, 3) ndarray of float64
+    faces : (m, 3) ndarray of int64
+        A closed, outward-oriented surface.
+    skeleton : Skeleton
+    topology : MeshTopology
+        Of the same mesh.
+    limbs : sequence of str
+        Keys of :data:`~meshlab_filters.tracking.find_limbs_from_extremities.LIMB_CHAINS`.
+
+    Returns
+    -------
+    dict of str to float
+        Per limb, the largest distance from a point of its bones (the joints after the root and the points
+        at 1/4, 1/2, 3/4 of each bone) to the nearest vertex, over the points outside the surface; 0 when
+        the limb is inside.
+    """
+    v = np.asarray(vertices, np.float64)
+    chunks = [_chain_samples(np.array([skeleton[j] for j in LIMB_CHAINS[name]])) for name in limbs]
+    depth = _outside_depth(np.concatenate(chunks), v, faces, topology) / skeleton.height()
+    out, k = {}, 0
+    for name, c in zip(limbs, chunks):
+        out[name] = float(depth[k:k + len(c)].max()) if len(c) else 0.0
+        k += len(c)
+    return out
+
+
+def keep_limbs_inside(vertices, faces, skeleton: Skeleton, candidates, topology: MeshTopology, *,
+                      tolerance: float = 0.02, limbs=_ARMS_AND_LEGS, max_samples: int = 3000) -> tuple[Skeleton, dict[str, float]]:
+    """Place again each limb whose bones leave the surface, as one of ``candidates`` places it.
+
+    Parameters
+    ----------
+    vertices : (n, 3) ndarray of float64
+    faces : (m, 3) ndarray of int64
+        A closed, outward-oriented surface.
+    skeleton : Skeleton
+        The frame's tracked skeleton.
+    candidates : sequence of Skeleton or callable
+        Other placements of the limbs (the frame's start, the previous frame's skeleton, the limbs found
+        from the extremities); a limb is taken from a candidate relative to its root joint, i.e. carried
+        to where ``skeleton`` has the root. A callable is called (with no argument) only when some limb is
+        out, and returns more candidates (for the costly ones).
+    topology : MeshTopology
+        Of the same mesh.
+    tolerance : float
+        A limb is placed again when a point of its bones is farther outside the surface than this
+        fraction of the body height (reconstruction noise and thin fingers leave a tip a little out).
+    limbs : sequence of str
+    max_samples : int
+        Surface vertices sampled for the explained distance.
+
+    Returns
+    -------
+    skeleton : Skeleton
+        ``skeleton`` with the limbs placed again (the same object when none was).
+    moved : dict of str to float
+        Per limb placed again, how far it was outside (fraction of the height).
+
+    Notes
+    -----
+    Among the placements whose bones are within ``tolerance`` of the surface, the one whose bones explain
+    the surface near the limb best (capped mean vertex-to-nearest-bone distance) is kept; when none is
+    inside, the least outside one is kept if it is out by less than the tracked one.
+    """
+    tolerance = _check_tolerance("tolerance", tolerance)
+    v = np.asarray(vertices, np.float64)
+    depth = limb_outside_depth(v, faces, skeleton, topology, limbs=limbs)
+    out_limbs = [name for name in limbs if depth[name] > tolerance]
+    if not out_limbs:
+        return skeleton, {}
+    cands = []
+    for c in candidates:
+        cands.extend(c() if callable(c) else [c])
+    h = skeleton.height()
+    sample = v[np.linspace(0, len(v) - 1, min(len(v), max_samples)).astype(np.int64)]
+    result, moved = skeleton, {}
+    for name in out_limbs:
+        chain = LIMB_CHAINS[name]
+        root = skeleton[chain[0]]
+        placements = []
+        for c in cands:
+            if c is None:
+                continue
+            p = np.array([c[j] for j in chain]) - c[chain[0]] + root
+            placements.append(p)
+        if not placements:
+            continue
+        chunks = [_chain_samples(p) for p in placements]
+        d = _outside_depth(np.concatenate(chunks), v, faces, topology) / h
+        worst = d.reshape(len(placements), -1).max(axis=1)
+        inside = np.flatnonzero(worst <= tolerance)
+        if len(inside):
+            own = np.array([skeleton[j] for j in chain])
+            near = np.zeros(len(sample), bool)
+            for p in [own] + [placements[i] for i in inside]:
+                near |= _near_points(sample, p, 0.15 * h)
+            region = sample[near] if near.any() else sample
+            scores = []
+            for i in inside:
+                trial = result.copy()
+                for j, q in zip(chain[1:], placements[i][1:]):
+                    trial.joints[JOINT_INDEX[j]] = q
+                scores.append(explained_distance(region, trial, cap=0.1 * h))
+            best = int(inside[int(np.argmin(scores))])
+        else:
+            best = int(np.argmin(worst))
+            if worst[best] >= depth[name]:
+                continue
+        if result is skeleton:
+            result = skeleton.copy()
+        for j, q in zip(chain[1:], placements[best][1:]):
+            result.joints[JOINT_INDEX[j]] = q
+        moved[name] = round(depth[name], 4)
+    if moved:
+        log.debug("keep_limbs_inside: %s placed again (outside the surface by %s of the height)",
+                  ", ".join(moved), ", ".join(f"{x:.3f}" for x in moved.values()))
+    return result, moved
+
+
+def _near_points(points, chain_points, radius: float) -> np.ndarray:
+    from meshlab_filters.model.geometry import point_segment_distance
+
+    near = np.zeros(len(points), bool)
+    for a, b in zip(chain_points[:-1], chain_points[1:]):
+        near |= point_segment_distance(points, a, b) <= radius
+    return near
+
+
+def pull_tips_inside(vertices, faces, skeleton: Skeleton, topology: MeshTopology, *, steps: int = 8) -> tuple[Skeleton, tuple[str, ...]]:
+    """Move each tip joint that is outside the surface back along its bone to the surface.
+
+    Parameters
+    ----------
+    vertices : (n, 3) ndarray of float64
+    faces : (m, 3) ndarray of int64
+        A closed, outward-oriented surface.
+    skeleton : Skeleton
+    topology : MeshTopology
+        Of the same mesh.
+    steps : int
+        Bisection steps along the bone (the tip lands within ``2**-steps`` of the bone's length of the
+        surface, on the inside).
+
+    Returns
+    -------
+    skeleton : Skeleton
+        With the tips moved (the same object when none was); only the tips' bones get shorter.
+    moved : tuple of str
+        The tips moved (keys of :data:`TIP_JOINTS`), those whose bone starts inside the surface.
+    """
+    from meshlab_filters.tracking.confidence import inside_surface
+
+    v = np.asarray(vertices, np.float64)
+    tips = list(TIP_JOINTS)
+    ends = np.array([skeleton[t] for t in tips])
+    starts = np.array([skeleton[TIP_JOINTS[t]] for t in tips])
+    flags = inside_surface(np.concatenate([ends, starts]), v, faces, topology)
+    todo = np.flatnonzero(~flags[:len(tips)] & flags[len(tips):])
+    if not len(todo):
+        return skeleton, ()
+    lo, hi = np.zeros(len(todo)), np.ones(len(todo))        # inside at lo, outside at hi
+    a, b = starts[todo], ends[todo]
+    for _ in range(steps):
+        mid = (lo + hi) / 2
+        ins = inside_surface(a + mid[:, None] * (b - a), v, faces, topology)
+        lo, hi = np.where(ins, mid, lo), np.where(ins, hi, mid)
+    out = skeleton.copy()
+    for k, i in enumerate(todo):
+        out.joints[JOINT_INDEX[tips[i]]] = a[k] + lo[k] * (b[k] - a[k])
+    moved = tuple(tips[i] for i in todo)
+    log.debug("pull_tips_inside: %s moved onto the surface", ", ".join(moved))
+    return out, moved
