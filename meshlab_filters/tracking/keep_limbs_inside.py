@@ -36,7 +36,7 @@ from meshlab_filters.tracking.find_limbs_from_extremities import LIMB_CHAINS, ex
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TIP_JOINTS", "limb_outside_depth", "keep_limbs_inside", "pull_tips_inside"]
+__all__ = ["TIP_JOINTS", "limb_outside_depth", "keep_limbs_inside", "pull_tips_inside", "turned_with_trunk"]
 
 #: The tip joint of each chain and the joint its bone starts at.
 TIP_JOINTS: dict[str, str] = {"head_top": "neck", "l_hand_tip": "l_wrist", "r_hand_tip": "r_wrist",
@@ -197,6 +197,37 @@ def keep_limbs_inside(vertices, faces, skeleton: Skeleton, candidates, topology:
         log.debug("keep_limbs_inside: %s placed again (outside the surface by %s of the height)",
                   ", ".join(moved), ", ".join(f"{x:.3f}" for x in moved.values()))
     return result, moved
+
+
+_TRUNK_JOINTS = ("pelvis", "chest", "neck", "l_shoulder", "r_shoulder", "l_hip", "r_hip")
+
+
+def turned_with_trunk(previous: Skeleton, current: Skeleton) -> Skeleton:
+    """``previous``'s limbs and head turned as the trunk turned from ``previous`` to ``current``.
+
+    The rotation is the least-squares one (Kabsch) of the trunk's joints about the pelvis; each limb is
+    then carried to ``current``'s root joint. A candidate for :func:`keep_limbs_inside` when the body turns
+    fast (a pirouette turns the trunk by tens of degrees between frames at 10 fps).
+
+    Parameters
+    ----------
+    previous, current : Skeleton
+
+    Returns
+    -------
+    Skeleton
+        ``current``'s trunk with ``previous``'s limbs, turned.
+    """
+    from meshlab_filters.model.geometry import best_rotation
+
+    idx = [JOINT_INDEX[j] for j in _TRUNK_JOINTS]
+    R = best_rotation(previous.joints[idx] - previous["pelvis"], current.joints[idx] - current["pelvis"])
+    out = current.copy()
+    for chain in LIMB_CHAINS.values():
+        root = chain[0]
+        for j in chain[1:]:
+            out.joints[JOINT_INDEX[j]] = current[root] + R @ (previous[j] - previous[root])
+    return out
 
 
 def _near_points(points, chain_points, radius: float) -> np.ndarray:

@@ -411,7 +411,7 @@ class SequenceTracker:
     def _keep_inside(self, v, f, topo: MeshTopology, result: FrameTrackingResult, start: Skeleton, recovery: dict,
                      opts: TrackingOptions) -> FrameTrackingResult:
         """Limbs that left the surface placed again (the labels kept); tips pulled onto the surface."""
-        from meshlab_filters.tracking.keep_limbs_inside import keep_limbs_inside, pull_tips_inside
+        from meshlab_filters.tracking.keep_limbs_inside import keep_limbs_inside, pull_tips_inside, turned_with_trunk
 
         skeleton = result.skeleton
         if opts.keep_limbs_inside:
@@ -427,7 +427,9 @@ class SequenceTracker:
                         sk.joints[JOINT_INDEX[j]] = p
                 return [sk.with_bone_lengths(self.reference.lengths)]
 
-            skeleton, moved = keep_limbs_inside(v, f, skeleton, [start, self.history[-1], found], topo,
+            previous = self.history[-1]
+            skeleton, moved = keep_limbs_inside(v, f, skeleton, [start, previous, lambda: [turned_with_trunk(previous, skeleton)],
+                                                                 found], topo,
                                                 tolerance=opts.inside_tolerance)
             if moved:
                 recovery["inside"] = moved

@@ -108,3 +108,25 @@ def test_bad_tolerance(frame):
     fr, topo = frame
     with pytest.raises(InvalidParameterError, match="tolerance"):
         keep_limbs_inside(fr.vertices, fr.faces, fr.skeleton, [], topo, tolerance=-0.1)
+
+
+def test_limbs_turned_with_the_trunk(frame):
+    """The previous pose's limbs turn with the trunk: a whole skeleton turned by a known rotation about its
+    pelvis (and moved) is given back exactly from the unturned one; with the limbs of another pose, only the
+    limbs change."""
+    from meshlab_filters.tracking.keep_limbs_inside import turned_with_trunk
+
+    fr, _ = frame
+    s = fr.skeleton
+    a = np.radians(50.0)
+    up = s["neck"] - s["pelvis"]
+    up /= np.linalg.norm(up)
+    K = np.array([[0, -up[2], up[1]], [up[2], 0, -up[0]], [-up[1], up[0], 0]])
+    R = np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+    turned = s.copy()
+    turned.joints = s["pelvis"] + (s.joints - s["pelvis"]) @ R.T + 0.1 * fr.height
+    got = turned_with_trunk(s, turned)
+    assert np.abs(got.joints - turned.joints).max() < 1e-9 * fr.height
+    other = _arm_out(turned)
+    got = turned_with_trunk(s, other)
+    assert np.abs(got.joints - turned.joints).max() < 1e-9 * fr.height
