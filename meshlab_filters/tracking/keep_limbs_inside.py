@@ -51,20 +51,24 @@ def _chain_samples(points_of_chain: np.ndarray) -> np.ndarray:
     return (a[:, None, :] + _T[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
 
 
-def _outside_depth(points, vertices, faces, topology: MeshTopology) -> np.ndarray:
-    """Distance of each point to the nearest vertex when it is outside the closed surface, 0 inside."""
+def _outside_depth(points, vertices, faces, topology: MeshTopology, *, min_depth: float = 0.0) -> np.ndarray:
+    """Distance of each point to the nearest vertex when it is outside the closed surface, 0 inside.
+
+    Points within ``min_depth`` of a vertex get 0 without the inside test (the winding number near the
+    surface costs O(m) per point): callers that only compare depths above ``min_depth`` lose nothing.
+    """
+    from meshlab_filters.segmentation._kernels import cached_kdtree
     from meshlab_filters.tracking.confidence import inside_surface
 
     points = np.asarray(points, np.float64).reshape(-1, 3)
     depth = np.zeros(len(points))
     if not len(points):
         return depth
-    out = np.flatnonzero(~inside_surface(points, vertices, faces, topology))
-    step = max(1, (1 << 22) // max(len(vertices), 1))      # a few points outside: brute force, bounded memory
-    for i in range(0, len(out), step):
-        k = out[i:i + step]
-        d2 = ((points[k, None, :] - vertices[None, :, :]) ** 2).sum(-1)
-        depth[k] = np.sqrt(d2.min(axis=1))
+    d = cached_kdtree(vertices, cache=topology.cache).query(points)[0]
+    far = np.flatnonzero(d > min_depth)
+    if len(far):
+        out = far[~inside_surface(points[far], vertices, faces, topology)]
+        depth[out] = d[out]
     return depth
 
 
@@ -75,7 +79,7 @@ def _check_tolerance(name: str, value: float) -> float:
 
 
 def limb_outside_depth(vertices, faces, skeleton: Skeleton, topology: MeshTopology, *,
-                       limbs=_ARMS_AND_LEGS) -> dict[str, float]:
+                       limbs=_ARMS_AND_LEGS, min_depth: float = 0.0) -> dict[str, float]:
     """How far each limb's bones leave the surface, as a fraction of the body height.
 
     Parameters
@@ -88,6 +92,8 @@ def limb_outside_depth(vertices, faces, skeleton: Skeleton, topology: MeshTopolo
         Of the same mesh.
     limbs : sequence of str
         Keys of :data:`~meshlab_filters.tracking.find_limbs_from_extremities.LIMB_CHAINS`.
+    min_depth : float
+        Depths up to this fraction of the body height are reported as 0 (not tested: cheaper).
 
     Returns
     -------
@@ -98,7 +104,8 @@ def limb_outside_depth(vertices, faces, skeleton: Skeleton, topology: MeshTopolo
     """
     v = np.asarray(vertices, np.float64)
     chunks = [_chain_samples(np.array([skeleton[j] for j in LIMB_CHAINS[name]])) for name in limbs]
-    depth = _outside_depth(np.concatenate(chunks), v, faces, topology) / skeleton.height()
+    h = skeleton.height()
+    depth = _outside_depth(np.concatenate(chunks), v, faces, topology, min_depth=min_depth * h) / h
     out, k = {}, 0
     for name, c in zip(limbs, chunks):
         out[name] = float(depth[k:k + len(c)].max()) if len(c) else 0.0
@@ -146,7 +153,7 @@ def keep_limbs_inside(vertices, faces, skeleton: Skeleton, candidates, topology:
     """
     tolerance = _check_tolerance("tolerance", tolerance)
     v = np.asarray(vertices, np.float64)
-    depth = limb_outside_depth(v, faces, skeleton, topology, limbs=limbs)
+    depth = limb_outside_depth(v, faces, skeleton, topology, limbs=limbs, min_depth=tolerance)
     out_limbs = [name for name in limbs if depth[name] > tolerance]
     if not out_limbs:
         return skeleton, {}
@@ -168,7 +175,7 @@ def keep_limbs_inside(vertices, faces, skeleton: Skeleton, candidates, topology:
         if not placements:
             continue
         chunks = [_chain_samples(p) for p in placements]
-        d = _outside_depth(np.concatenate(chunks), v, faces, topology) / h
+        d = _outside_depth(np.concatenate(chunks), v, faces, topology, min_depth=tolerance * h) / h
         worst = d.reshape(len(placements), -1).max(axis=1)
         inside = np.flatnonzero(worst <= tolerance)
         if len(inside):
