@@ -29,6 +29,9 @@ References
 .. [2] Issue 17, "Every part's rotation better than the joints alone give":
    the kinematic baseline (torso frames from the joint triads, swing from the
    bones, twist inherited down the chain).
+.. [3] A. Savitzky and M. J. E. Golay, "Smoothing and differentiation of data
+   by simplified least squares procedures", Analytical Chemistry 36(8), 1964
+   (the local quadratic fit of :func:`smooth_rotations`).
 """
 from __future__ import annotations
 
@@ -39,8 +42,8 @@ from meshlab_filters.model.body_model import JOINT_INDEX, MAIN_BONE, N_JOINTS, P
 from meshlab_filters.model.geometry import rotation_between
 from meshlab_filters.model.skeleton import validate_joint_array
 
-__all__ = ["kinematic_rotations", "torso_frames", "frame_from_axes", "TORSO_TRIADS", "TWIST_INHERITED",
-           "twist_inherited"]
+__all__ = ["kinematic_rotations", "torso_frames", "frame_from_axes", "smooth_rotations", "TORSO_TRIADS",
+           "TWIST_INHERITED", "twist_inherited"]
 
 #: Torso part -> ``(axis_from, axis_to, side_from, side_to)``: the primary axis
 #: ``axis_to - axis_from`` and the secondary direction ``side_to - side_from``.
@@ -104,6 +107,60 @@ def frame_from_axes(primary, secondary) -> np.ndarray:
     return np.stack([e1, e2, np.cross(e1, e2)], axis=-1)
 
 
+def smooth_rotations(rotations, half_window: int) -> np.ndarray:
+    """Smooth a sequence of rotations by a local quadratic fit over ``±half_window`` frames.
+
+    For every frame ``k`` the rotations of frames ``j`` in ``[k - w, k + w]``
+    (clipped to the sequence) are expressed as rotation vectors relative to
+    frame ``k``, ``r_j = log(R_j R_k^T)``; a polynomial of degree 2 in
+    ``j - k`` (degree ``len - 1`` when fewer than 3 frames) is fitted to them
+    by least squares and its value at ``j = k`` is the correction:
+    ``R'_k = exp(r(0)) R_k``. A Savitzky-Golay filter on the rotation
+    manifold: a rotation about a fixed axis at constant angular acceleration is
+    left as it is, frame-to-frame noise is reduced (standard error 0.70 of the
+    input's at the centre of a 5-frame window). At the first and last frame the
+    fit interpolates 3 frames: they are unchanged.
+
+    Parameters
+    ----------
+    rotations : (n_frames, 3, 3) array_like of float
+        Proper rotations.
+    half_window : int
+        ``w >= 0``; 0 returns a copy.
+
+    Returns
+    -------
+    (n_frames, 3, 3) ndarray of float64
+
+    Raises
+    ------
+    InvalidParameterError
+        ``half_window`` not an integer >= 0, or rotations of the wrong shape.
+
+    References
+    ----------
+    .. [1] Savitzky and Golay 1964 (see the module).
+    """
+    from scipy.spatial.transform import Rotation
+
+    if isinstance(half_window, bool) or not isinstance(half_window, (int, np.integer)) or half_window < 0:
+        raise InvalidParameterError(f"half_window: expected an integer >= 0, got {half_window!r}")
+    R = np.array(rotations, dtype=np.float64)
+    if R.ndim != 3 or R.shape[1:] != (3, 3):
+        raise InvalidParameterError(f"rotations: expected shape (n_frames, 3, 3), got {R.shape}")
+    n, w = len(R), int(half_window)
+    out = R.copy()
+    if w == 0 or n < 3:
+        return out
+    for k in range(n):
+        j = np.arange(max(0, k - w), min(n - 1, k + w) + 1)
+        r = Rotation.from_matrix(R[j] @ R[k].T).as_rotvec()
+        A = np.vander((j - k).astype(float), min(2, len(j) - 1) + 1, increasing=True)
+        c0 = np.linalg.lstsq(A, r, rcond=None)[0][0]
+        out[k] = Rotation.from_rotvec(c0).as_matrix() @ R[k]
+    return out
+
+
 def _validate_sequence(joints_sequence) -> np.ndarray:
     try:
         J = np.array(joints_sequence, dtype=np.float64)
@@ -145,7 +202,7 @@ def _torso_frames(J) -> dict[str, np.ndarray]:
     return out
 
 
-def kinematic_rotations(joints_sequence, *, reference: int = 0) -> np.ndarray:
+def kinematic_rotations(joints_sequence, *, reference: int = 0, torso_smoothing: int = 0) -> np.ndarray:
     """Rotation of every part in every frame relative to a reference frame, from the joints alone.
 
     Parameters
@@ -156,6 +213,10 @@ def kinematic_rotations(joints_sequence, *, reference: int = 0) -> np.ndarray:
     reference : int
         Index of the frame whose rotations are the identity (default the first;
         negative indices count from the end).
+    torso_smoothing : int
+        Half-window (frames) of :func:`smooth_rotations` applied to the torso
+        frames before anything else (every other part inherits its twist from
+        them); 0 (default): the triads as they are.
 
     Returns
     -------
@@ -203,6 +264,8 @@ def kinematic_rotations(joints_sequence, *, reference: int = 0) -> np.ndarray:
     ref %= n
     R = np.zeros((n, len(PART_NAMES), 3, 3))
     for part, F in _torso_frames(J).items():
+        if torso_smoothing:
+            F = smooth_rotations(F, torso_smoothing)
         R[:, PART_IDS[part] - 1] = F @ F[ref].T
     for part in PART_ORDER:
         parent = PART_PARENT[part]

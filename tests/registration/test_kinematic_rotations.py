@@ -122,3 +122,48 @@ def test_nan_zero_bones_and_degenerate_torsos_are_refused_in_one_sentence():
 def test_a_reference_outside_the_sequence_is_refused(reference):
     with pytest.raises(InvalidParameterError, match="reference frame"):
         kinematic_rotations(np.stack([_rest_joints()] * 3), reference=reference)
+
+
+def _about(axis, angle):
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def test_smooth_rotations_keeps_a_constant_acceleration_turn_and_reduces_noise():
+    from meshlab_filters.model.geometry import rotation_angle_degrees
+    from meshlab_filters.registration.kinematic_rotations import smooth_rotations
+
+    k = np.arange(30)
+    truth = np.stack([_about([0.2, 1.0, 0.1], 0.15 * x + 0.004 * x * x) for x in k])  # accelerating turn
+    np.testing.assert_allclose(smooth_rotations(truth, 2), truth, atol=1e-9)  # quadratic: unchanged
+    rng = np.random.default_rng(0)
+    noisy = np.stack([_about(rng.normal(size=3), np.radians(2.0)) @ R for R in truth])  # 2 degrees of noise each
+    before = rotation_angle_degrees(noisy @ np.swapaxes(truth, -1, -2))[2:-2].mean()
+    after = rotation_angle_degrees(smooth_rotations(noisy, 2) @ np.swapaxes(truth, -1, -2))[2:-2].mean()
+    assert after < 0.8 * before  # theory 0.70 at the centre of 5 frames
+    np.testing.assert_allclose(smooth_rotations(noisy, 2)[0], noisy[0], atol=1e-9)  # ends interpolated: unchanged
+    np.testing.assert_allclose(smooth_rotations(noisy, 0), noisy)
+
+
+@pytest.mark.parametrize("w", [-1, 1.5, True])
+def test_smooth_rotations_refuses_a_bad_half_window(w):
+    from meshlab_filters.registration.kinematic_rotations import smooth_rotations
+
+    with pytest.raises(InvalidParameterError, match="half_window: expected an integer >= 0"):
+        smooth_rotations(np.broadcast_to(np.eye(3), (4, 3, 3)), w)
+
+
+def test_torso_smoothing_leaves_a_rigid_turn_exact_and_lowers_noisy_triads():
+    rng = np.random.default_rng(5)
+    J0 = _rest_joints()
+    Rs = [_about([0, 0, 1], 0.16 * x) for x in range(12)]  # a turn about the vertical of the body
+    seq = np.stack([J0 @ R.T for R in Rs])
+    np.testing.assert_allclose(kinematic_rotations(seq, torso_smoothing=2), kinematic_rotations(seq), atol=1e-9)
+    noisy = seq + rng.normal(scale=0.004 * np.ptp(J0[:, 2]), size=seq.shape)
+    from meshlab_filters.model.geometry import rotation_angle_degrees
+
+    truth = np.stack(Rs)
+    torso = [PART_IDS["body"] - 1, PART_IDS["chest"] - 1]
+    err = lambda R: rotation_angle_degrees(R[:, torso] @ np.swapaxes(truth, -1, -2)[:, None]).mean()  # noqa: E731
+    assert err(kinematic_rotations(noisy, torso_smoothing=2)) < err(kinematic_rotations(noisy))
