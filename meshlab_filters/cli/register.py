@@ -42,6 +42,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--window", "-t", type=int_at_least(1), default=d.window,
                         help="frames on each side registered with each frame, t of eq. 6.4 (default: %(default)s; "
                              "t = 1 accumulates the small bias of each step, see docs/benchmarks/registration.md)")
+    parser.add_argument("--icp-window", type=int_at_least(1), default=d.icp_window,
+                        help="method chain: t of eq. 6.4 for the head's multi-temporal ICP (default: %(default)s; "
+                             "the limbs' twists keep --window)")
+    parser.add_argument("--torso-smoothing", type=int_at_least(0), default=d.torso_smoothing,
+                        help="method chain: half-window in frames of the local quadratic fit smoothing the torso "
+                             "frames of the joint triads (default: %(default)s; 0 = the triads as they are)")
     parser.add_argument("--feature-percentile", type=percent, default=d.feature_percentile,
                         help="percentage of lowest-curvature vertices used as ICP source (default: %(default)s)")
     parser.add_argument("--error", choices=ERRORS, default=d.error,
@@ -80,13 +86,15 @@ def registration_options(args: argparse.Namespace):
     """The :class:`~meshlab_filters.registration.options.TemporalRegistrationOptions` the parsed ``args`` give."""
     from meshlab_filters.registration.options import TemporalRegistrationOptions
 
+    d = TemporalRegistrationOptions()
     parts = tuple(p.strip() for p in args.parts.split(",") if p.strip()) or None
     return TemporalRegistrationOptions.from_keywords(
         None, method=getattr(args, "method", "chain"), window=args.window, feature_percentile=args.feature_percentile, parts=parts, error=args.error,
         update=args.update, max_iterations=args.max_iterations,
         keep_skeleton_joints=args.keep_skeleton_joints, normal_smoothing=args.normal_smoothing,
         objective_normal_smoothing=args.objective_normal_smoothing, refinement_iterations=args.refinement_iterations,
-        refinement_percentile=args.refinement_percentile)
+        refinement_percentile=args.refinement_percentile, icp_window=getattr(args, "icp_window", d.icp_window),
+        torso_smoothing=getattr(args, "torso_smoothing", d.torso_smoothing))
 
 
 def run(args) -> int:

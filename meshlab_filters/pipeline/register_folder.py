@@ -32,8 +32,9 @@ __all__ = ["register_tracked_folder"]
 
 
 #: What the record says besides the options, per method; ``version`` 6: the record is
-#: ``TemporalRegistrationOptions.record()`` (with ``method``) under these keys.
-_METHOD = {"chain": {"description": "kinematic chain; ICP for limb twists and the head (issue 17)", "version": 6},
+#: ``TemporalRegistrationOptions.record()`` (with ``method``) under these keys; 7 (chain): torso frames smoothed,
+#: the head's own window, the long segments' conditioning threshold.
+_METHOD = {"chain": {"description": "kinematic chain; ICP for limb twists and the head (issue 17)", "version": 7},
            "thesis": {"description": "normal-weighted ICP, multi-temporal (thesis 6.3)", "version": 6}}
 
 

@@ -132,6 +132,14 @@ class TemporalRegistrationOptions(Options):
         features constrain it at least this much
         (:func:`~meshlab_filters.registration.twist_fusion.twist_conditioning`, in
         [0, 1]: 0 for a surface of revolution about the bone). Default 0.2.
+    min_limb_twist_conditioning : float or None
+        ``method="chain"``: the same threshold for the long segments
+        (:data:`LIMB_PARTS`: upper and lower arms and legs); None:
+        ``min_twist_conditioning``. Default 0.3: their tracked bones are off in
+        swing by several degrees on real motion, and a weakly constrained twist
+        about a wrong axis absorbs the swing error (the real turn's four leg
+        segments were 1.2-1.9° worse than the chain at 0.25 and are no worse at
+        0.3); the hands (flat, short bones) keep 0.25, where their twists still gain.
     min_twist_fitness : float
         ``method="chain"``: and only when at least this share of the features
         lies within 5 % of the bone length (or 1.5 vertex spacings) of the target part after ICP. Default 0.6.
@@ -181,6 +189,41 @@ class TemporalRegistrationOptions(Options):
         right (the MakeHuman hands) they made it worse; with this, procedural
         dance gains 1.6° instead of 2.8° over the chain, MakeHuman walk is no
         longer worse. 0: no shrinking.
+    torso_smoothing : int
+        ``method="chain"``: half-window (frames) of the local quadratic fit
+        (:func:`~meshlab_filters.registration.kinematic_rotations.smooth_rotations`,
+        Savitzky-Golay on the rotations) applied to the torso frames of the
+        joint triads before the chain is built, so every part inherits the
+        smoothed twist. Default 2 (the window ``t``): the triads of tracked
+        joints jitter by 1-2° from frame to frame, and a quadratic keeps a turn
+        at constant angular acceleration exact. Measured (8,000 vertices, tracked
+        joints, ``docs/benchmarks/kinematic_rotations.md``): chest 0.9-3.2° →
+        0.7-3.1°, mean over parts lower on all eight benchmark sequences;
+        with the TRUE joints of the two real clips it costs 0.4-0.5° on the
+        torso (their motion is not quadratic over 5 frames at 10 fps). 0: the triads as they are.
+    icp_window : int or None
+        ``method="chain"``: ``t`` of eq. 6.4 for the parts whose whole rotation
+        is measured by the multi-temporal ICP (the head, ``icp_rotation_parts``);
+        None: ``window``. Default 8: the longer links hold the head to frames
+        further back (thesis 6.3), against drift; measured on the eight
+        benchmark sequences the head's mean error drops by 5-30 % against
+        ``t = 2`` (real turn 1.47° → 1.11°, real walk 1.45° → 1.08°), its error
+        per step hardly changes. The limbs keep ``window``: longer twist links made the
+        real turn's legs worse.
+    icp_rotation_parts : tuple of str
+        ``method="chain"``: parts besides the head whose whole rotation is
+        measured by the multi-temporal ICP (started from their parent's rotation
+        in the chain, the chain's value where not measured), instead of the chain
+        plus a twist. Default none: tried on the hands and feet, it was 2-6×
+        better than the chain on some sequences (procedural walk and dance
+        hands) and 3-14× worse on others (MakeHuman turn hands, a real turn's
+        right hand 78°), and no per-frame test against the chain told them apart.
+    torso_twist_parts : tuple of str
+        ``method="chain"``: torso parts (``"body"``, ``"chest"``) whose roll about
+        their axis is also measured by ICP twists and fused with the triad's, as
+        for the limbs. Default none: the pelvis is too round about its axis
+        (``twist_conditioning`` 0.16-0.25), almost every link is refused and the
+        few accepted moved the mean by < 0.03°.
 
     Examples
     --------
@@ -205,6 +248,7 @@ coarse_relative_error_change=None))
     refinement_percentile: float = 50.0
     twist_only_parts: tuple = ()
     min_twist_conditioning: float = 0.25
+    min_limb_twist_conditioning: float | None = 0.3
     min_twist_fitness: float = 0.6
     twist_prior_degrees: float = 15.0
     twist_smoothness_degrees: float = 10.0
@@ -213,6 +257,10 @@ coarse_relative_error_change=None))
     chain_only_parts: tuple = ("l_foot", "r_foot")
     max_axis_disparity_ratio: float | None = 1.2
     twist_significance: float = 2.0
+    torso_twist_parts: tuple = ()
+    icp_rotation_parts: tuple = ()
+    icp_window: int | None = 8
+    torso_smoothing: int = 2
 
     @classmethod
     def from_keywords(cls, options=None, /, **overrides):
@@ -246,12 +294,20 @@ coarse_relative_error_change=None))
         set_("twist_only_parts", check_names(self, "twist_only_parts", twist, PART_NAMES))
         for name in ("min_twist_conditioning", "min_twist_fitness"):
             set_(name, check_number(self, name, getattr(self, name), 0.0, 1.0))
+        set_("min_limb_twist_conditioning", check_number(self, "min_limb_twist_conditioning",
+                                                         self.min_limb_twist_conditioning, 0.0, 1.0, allow_none=True))
         for name in ("twist_prior_degrees", "twist_smoothness_degrees"):
             set_(name, check_number(self, name, getattr(self, name), 0.0, include_low=False))
         set_("max_axis_disparity_ratio", check_number(self, "max_axis_disparity_ratio", self.max_axis_disparity_ratio,
                                                       1.0, allow_none=True))
         set_("twist_significance", check_number(self, "twist_significance", self.twist_significance, 0.0))
         set_("chain_only_parts", check_names(self, "chain_only_parts", self.chain_only_parts, PART_NAMES))
+        set_("icp_rotation_parts", check_names(self, "icp_rotation_parts", self.icp_rotation_parts,
+                                               tuple(q for q in PART_NAMES if q not in ("body", "chest"))))
+        set_("torso_smoothing", check_int(self, "torso_smoothing", self.torso_smoothing, 0))
+        if self.icp_window is not None:
+            set_("icp_window", check_int(self, "icp_window", self.icp_window, 1))
+        set_("torso_twist_parts", check_names(self, "torso_twist_parts", self.torso_twist_parts, ("body", "chest")))
         set_("hinge_noise", check_number(self, "hinge_noise", self.hinge_noise, 0.0, include_low=False,
                                          allow_none=True))
         set_("max_twist_disagreement", check_number(self, "max_twist_disagreement", self.max_twist_disagreement, 0.0,

@@ -53,6 +53,7 @@ References
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -69,7 +70,7 @@ from meshlab_filters.registration.icp import register_icp, register_twist
 from meshlab_filters.model.skeleton import Skeleton
 from meshlab_filters.model.validation import validate_per_vertex, validate_vertices
 from meshlab_filters.registration.kinematic_rotations import TORSO_TRIADS, kinematic_rotations
-from meshlab_filters.registration.options import LIMB_PARTS, TemporalRegistrationOptions  # noqa: F401 - LIMB_PARTS re-exported
+from meshlab_filters.registration.options import LIMB_PARTS, TemporalRegistrationOptions
 from meshlab_filters.registration.twist_fusion import fuse_twists, signed_twist_angle, twist_conditioning
 
 log = logging.getLogger(__name__)
@@ -701,10 +702,14 @@ def _register_chain(V, N, L, F, FR, skeletons, opts, parts, progress) -> Tempora
     """``method="chain"``: rotations from the kinematic chain, ICP for the twist of each limb part and for the head."""
     n_frames, t, criteria = len(skeletons), opts.window, opts.criteria
     J = np.stack([s.joints for s in skeletons])
-    K = kinematic_rotations(J)  # validates the joints; the torso parts' rotations, and the chain of the head
+    K = kinematic_rotations(J, torso_smoothing=opts.torso_smoothing)  # validates the joints; the torso parts' rotations, and the chain of the head
     tw = {abs(k): w for k, w in temporal_weights(t).items()}
-    twist_parts = [q for q in parts if q not in TORSO_TRIADS and q != "head" and q not in opts.chain_only_parts]
-    pairs = progress_bar(total=(len(twist_parts) + ("head" in parts)) * sum(max(0, n_frames - k) for k in range(1, t + 1)),
+    icp_parts = [q for q in parts if q == "head" or q in opts.icp_rotation_parts]
+    twist_parts = [q for q in parts if q not in icp_parts and q not in opts.chain_only_parts
+                   and (q not in TORSO_TRIADS or q in opts.torso_twist_parts)]
+    n_pairs = lambda w: sum(max(0, n_frames - k) for k in range(1, w + 1))  # noqa: E731
+    pairs = progress_bar(total=len(twist_parts) * n_pairs(t) + len(icp_parts) * n_pairs(
+                             t if opts.icp_window is None else opts.icp_window),
                          desc="register", unit="pair", enabled=progress)
     R = np.zeros((n_frames, len(PART_NAMES), 3, 3))
     markers = [dict() for _ in range(n_frames)]
@@ -713,14 +718,12 @@ def _register_chain(V, N, L, F, FR, skeletons, opts, parts, progress) -> Tempora
     pair_results: dict = {}
     rejected: list = []
     conditioning: dict = {}
-    head_markers = head_rotations = None
-    if "head" in parts:
-        chest = PART_IDS["chest"] - 1
-        parent = [{"chest": K[k, chest]} for k in range(n_frames)]
-        head_markers, head_rotations, pr, rj, _ = _register_parts_icp(V, N, L, F, FR, skeletons, opts, ["head"], pairs,
-                                                                      parent_rotations=parent)
-        pair_results.update(pr)
-        rejected += rj
+    # parts whose whole rotation is measured by the multi-temporal ICP (the head: joints cannot see its turn),
+    # started from their parent's rotation in the chain; part -> per frame {part: markers} / {part: rotation}
+    icp_window = t if opts.icp_window is None else opts.icp_window
+    icp_opts = opts if icp_window == t else dataclasses.replace(opts, window=icp_window)
+    icp_markers: dict = {}
+    icp_rotations: dict = {}
     refinement_iterations = opts.refinement_iterations
     prior, smooth = np.radians(opts.twist_prior_degrees), np.radians(opts.twist_smoothness_degrees)
     max_dis = None if opts.max_twist_disagreement is None else np.radians(opts.max_twist_disagreement)
@@ -731,17 +734,27 @@ def _register_chain(V, N, L, F, FR, skeletons, opts, parts, progress) -> Tempora
         a_idx, b_idx = JOINT_INDEX[ja], JOINT_INDEX[jb]
         bone = J[:, b_idx] - J[:, a_idx]
         axis = bone / np.linalg.norm(bone, axis=1, keepdims=True)
-        if part in TORSO_TRIADS:
+        if part in TORSO_TRIADS and part not in twist_parts:
             R[:, i] = K[:, i]
         else:
-            q = PART_IDS[PART_PARENT[part]] - 1
-            carried = np.einsum("kab,b->ka", R[:, q], bone[0])
-            Rc = np.stack([rotation_between(carried[k], bone[k]) @ R[k, q] for k in range(n_frames)])
-            if part == "head":
+            if part in TORSO_TRIADS:  # the triad's frame; its roll about the torso's axis measured by ICP below
+                Rc = K[:, i]
+            else:
+                q = PART_IDS[PART_PARENT[part]] - 1
+                carried = np.einsum("kab,b->ka", R[:, q], bone[0])
+                Rc = np.stack([rotation_between(carried[k], bone[k]) @ R[k, q] for k in range(n_frames)])
+            if part in icp_parts:
+                q = PART_IDS[PART_PARENT[part]] - 1
+                parent = [{PART_PARENT[part]: R[k, q]} for k in range(n_frames)]
+                pm, prot, pr, rj, _ = _register_parts_icp(V, N, L, F, FR, skeletons, icp_opts, [part], pairs,
+                                                          parent_rotations=parent)
+                pair_results.update(pr)
+                rejected += rj
                 R[:, i] = Rc
+                icp_markers[part], icp_rotations[part] = pm, prot
                 for k in range(n_frames):
-                    if head_rotations is not None and "head" in head_rotations[k]:
-                        R[k, i] = head_rotations[k]["head"]
+                    if part in prot[k]:
+                        R[k, i] = prot[k][part]
                     elif k:
                         from_chain[k].add(part)
                         twist_conf[k, i] = 0.0
@@ -764,19 +777,20 @@ def _register_chain(V, N, L, F, FR, skeletons, opts, parts, progress) -> Tempora
                 fused = fuse_twists(n_frames, links, prior_sigma=prior, smoothness_sigma=smooth,
                                     max_disagreement=max_dis, significance=opts.twist_significance)
                 rejected += [(part, n, m) for n, m in fused.rejected]
+                torso = part in TORSO_TRIADS  # its roll is the triad's where not measured: not "from the chain"
                 for k in range(n_frames):
                     R[k, i] = _axis_rotation(axis[k], fused.twist[k]) @ Rc[k]
-                    if k and fused.information[k] == 0:
+                    if k and fused.information[k] == 0 and not torso:
                         from_chain[k].add(part)
-                twist_conf[:, i] = fused.confidence
+                twist_conf[:, i] = 1.0 if torso else fused.confidence
                 if any(part in u for u in from_chain):
                     log.debug("%s: twist from the chain in %d of %d frames", part,
                              sum(part in u for u in from_chain), n_frames)
         virtual = np.asarray(s0.markers[part], float) if part in s0.markers else default_virtual_marker(s0, part)
         mid0 = (J[0, a_idx] + J[0, b_idx]) / 2.0
         for k in range(n_frames):
-            if part == "head" and head_markers is not None and "head" in head_markers[k]:
-                markers[k][part] = head_markers[k]["head"]
+            if part in icp_markers and part in icp_markers[part][k]:
+                markers[k][part] = icp_markers[part][k][part]
                 continue
             mid = (J[k, a_idx] + J[k, b_idx]) / 2.0
             markers[k][part] = np.stack([J[k, a_idx], J[k, b_idx], R[k, i] @ (virtual - mid0) + mid])
@@ -805,6 +819,8 @@ def _twist_links(part, V, N, L, F, FR, J, Rc, axis, criteria, refinement_iterati
     src = [ix[F[f][ix]] if len(ix[F[f][ix]]) >= 3 else ix for f, ix in enumerate(idx)]
     fine = idx if FR is None else [ix[FR[f][ix]] if len(ix[FR[f][ix]]) >= len(s) else ix
                                    for f, (ix, s) in enumerate(zip(idx, src))]
+    min_cond = opts.min_twist_conditioning if part not in LIMB_PARTS or opts.min_limb_twist_conditioning is None \
+        else opts.min_limb_twist_conditioning
     trees: dict = {}
     links: dict = {}
     for k in range(1, t + 1):
@@ -856,7 +872,7 @@ def _twist_links(part, V, N, L, F, FR, J, Rc, axis, criteria, refinement_iterati
             resid = np.einsum("ij,ij->i", P[inl] - Q, NQ)
             cond, sigma = twist_conditioning(P[inl], NP[inl], axis_point=mid, axis_direction=axis[m], residuals=resid)
             conditioning[(part, n, m)] = cond
-            if cond < opts.min_twist_conditioning or fitness < opts.min_twist_fitness or not np.isfinite(sigma):
+            if cond < min_cond or fitness < opts.min_twist_fitness or not np.isfinite(sigma):
                 log.debug("%s: twist %d -> %d not accepted (conditioning %.3f, fitness %.2f)", part, n, m, cond,
                           fitness)
                 rejected.append((part, n, m))

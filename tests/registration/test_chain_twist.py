@@ -193,3 +193,46 @@ def test_bad_input_errors(hand):
         register_parts_over_time(V, None, L, bad, faces=F)
     with pytest.raises(InvalidMeshError, match="one vertex array"):
         register_parts_over_time(V[:3], None, L, S, faces=F)
+
+
+def test_the_long_segments_have_their_own_conditioning_threshold():
+    flat = _twisting("l_lower_arm", "l_elbow", "l_wrist", (0.05, 0.015), exponent=0.3, n_frames=4)
+    V, F, L, S, truth = flat
+    kw = dict(faces=F, parts=["l_lower_arm"], hinge_noise=None)
+    strict = register_parts_over_time(V, None, L, S, min_twist_conditioning=0.0, min_limb_twist_conditioning=0.99, **kw)
+    assert all("l_lower_arm" in strict.twist_from_chain[k] for k in range(1, 4))  # the lower arm is a long segment
+    loose = register_parts_over_time(V, None, L, S, min_twist_conditioning=0.99, min_limb_twist_conditioning=0.0, **kw)
+    assert not any("l_lower_arm" in u for u in loose.twist_from_chain)
+    err = rotation_angle_degrees(loose.rotations[3]["l_lower_arm"] @ truth[3].T)
+    assert err < 0.3 * rotation_angle_degrees(truth[3])  # the chain alone: 12 degrees off
+
+
+def test_a_part_whose_whole_rotation_is_measured_by_the_multi_temporal_icp(hand):
+    V, F, L, S, truth = hand
+    reg = register_parts_over_time(V, None, L, S, faces=F, parts=["l_hand"], icp_rotation_parts=("l_hand",),
+                                   icp_window=3)
+    assert ("l_hand", 0, 3) in reg.pair_results and ("l_hand", 0, 4) not in reg.pair_results
+    err = [rotation_angle_degrees(reg.rotations[k]["l_hand"] @ truth[k].T) for k in range(N_FRAMES)]
+    assert max(err) < 2.0, np.round(err, 2)  # the chain alone: 24 degrees at the last frame
+    assert not any("l_hand" in u for u in reg.twist_from_chain)
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(icp_rotation_parts=("body",)), "icp_rotation_parts"),
+    (dict(torso_twist_parts=("l_hand",)), "torso_twist_parts"),
+    (dict(icp_window=0), "icp_window: expected an integer >= 1"),
+    (dict(torso_smoothing=-1), "torso_smoothing: expected an integer >= 0"),
+    (dict(min_limb_twist_conditioning=1.5), "min_limb_twist_conditioning")])
+def test_bad_new_options_are_refused(hand, kw, match):
+    V, F, L, S, truth = hand
+    with pytest.raises(InvalidParameterError, match=match):
+        register_parts_over_time(V, None, L, S, faces=F, **kw)
+
+
+def test_a_torso_roll_by_icp_without_its_surface_is_the_triads_and_not_flagged(hand):
+    V, F, L, S, truth = hand  # only the hand has vertices: no twist link for the body
+    reg = register_parts_over_time(V, None, L, S, faces=F, torso_twist_parts=("body",))
+    chain = kinematic_rotations(np.stack([s.joints for s in S]), torso_smoothing=2)
+    for k in range(N_FRAMES):
+        assert np.allclose(reg.rotations[k]["body"], chain[k, PART_IDS["body"] - 1], atol=1e-9)
+        assert "body" not in reg.twist_from_chain[k] and reg.confidence[k]["body"] == pytest.approx(1.0)

@@ -108,7 +108,7 @@ def test_window_1_is_the_chain_of_consecutive_registrations(sequence):
 
 def test_window_2_uses_longer_links_and_stays_accurate(sequence):
     V, F, L, S, R = sequence
-    reg = register_parts_over_time(V, None, L, S, faces=F, window=2)
+    reg = register_parts_over_time(V, None, L, S, faces=F, window=2, icp_window=None)  # None: the head's t = window
     assert ("head", 0, 2) in reg.pair_results and ("head", 0, 3) not in reg.pair_results
     actual, rel = errors_against(reg, R)
     assert rel.mean() < 1.0 and actual[-1] < 5.0
@@ -120,6 +120,15 @@ def test_window_2_uses_longer_links_and_stays_accurate(sequence):
         links[(b, a)] = np.linalg.inv(res.transformation)
     est = sum(w[abs(m - k)] * apply_transform(links[(m, k)], reg.markers[m]["head"]) for m in (3, 4, 6, 7))
     assert np.allclose(est / 1.0, reg.markers[k]["head"], atol=1e-9)
+
+
+def test_the_head_has_its_own_longer_window_and_the_limbs_keep_theirs(sequence):
+    V, F, L, S, R = sequence
+    reg = register_parts_over_time(V, None, L, S, faces=F, window=2, icp_window=4)
+    assert ("head", 0, 4) in reg.pair_results and ("head", 0, 5) not in reg.pair_results
+    assert not any(m - n > 2 for (p, n, m) in reg.pair_results if p != "head")
+    actual, rel = errors_against(reg, R)
+    assert rel.mean() < 1.0 and actual[-1] < 5.0
 
 
 def test_given_virtual_marker_is_kept(sequence):
