@@ -56,6 +56,9 @@ TORSO_TRIADS: dict[str, tuple[str, str, str, str]] = {
 #: about its bone and the value is its parent's (every part but the torso).
 TWIST_INHERITED: tuple[bool, ...] = tuple(p not in TORSO_TRIADS for p in PART_NAMES)
 
+#: :func:`smooth_rotations` fits only the frames within this angle (degrees) of the frame it smooths.
+MAX_SMOOTHING_ANGLE = 60.0
+
 #: Sine of the smallest angle accepted between a torso's axis and its side
 #: direction (about 0.6 degrees): below it the frame's roll is undefined.
 _MIN_SINE = 1e-2
@@ -119,7 +122,10 @@ def smooth_rotations(rotations, half_window: int) -> np.ndarray:
     manifold: a rotation about a fixed axis at constant angular acceleration is
     left as it is, frame-to-frame noise is reduced (standard error 0.70 of the
     input's at the centre of a 5-frame window). At the first and last frame the
-    fit interpolates 3 frames: they are unchanged.
+    fit interpolates 3 frames: they are unchanged. Only the frames joined to
+    ``k`` by rotations smaller than :data:`MAX_SMOOTHING_ANGLE` enter its fit
+    (the fit on rotation vectors holds for small rotations: a sequence that
+    turns 90° per frame is left as it is); with 3 frames or fewer ``k`` is unchanged.
 
     Parameters
     ----------
@@ -153,9 +159,20 @@ def smooth_rotations(rotations, half_window: int) -> np.ndarray:
     if w == 0 or n < 3:
         return out
     for k in range(n):
+        rel = Rotation.from_matrix(R[max(0, k - w):min(n - 1, k + w) + 1] @ R[k].T).as_rotvec()
         j = np.arange(max(0, k - w), min(n - 1, k + w) + 1)
-        r = Rotation.from_matrix(R[j] @ R[k].T).as_rotvec()
-        A = np.vander((j - k).astype(float), min(2, len(j) - 1) + 1, increasing=True)
+        # only the frames joined to k by rotations below MAX_SMOOTHING_ANGLE: the fit on rotation vectors
+        # holds for small rotations, and a sequence sampled that coarsely is not to be smoothed
+        near = np.degrees(np.linalg.norm(rel, axis=1)) < MAX_SMOOTHING_ANGLE
+        lo, hi = k - j[0], k - j[0]
+        while lo > 0 and near[lo - 1]:
+            lo -= 1
+        while hi < len(j) - 1 and near[hi + 1]:
+            hi += 1
+        j, r = j[lo:hi + 1], rel[lo:hi + 1]
+        if len(j) < 4:  # 3 frames or fewer: the quadratic interpolates them, nothing to smooth
+            continue
+        A = np.vander((j - k).astype(float), 3, increasing=True)
         c0 = np.linalg.lstsq(A, r, rcond=None)[0][0]
         out[k] = Rotation.from_rotvec(c0).as_matrix() @ R[k]
     return out

@@ -167,3 +167,12 @@ def test_torso_smoothing_leaves_a_rigid_turn_exact_and_lowers_noisy_triads():
     torso = [PART_IDS["body"] - 1, PART_IDS["chest"] - 1]
     err = lambda R: rotation_angle_degrees(R[:, torso] @ np.swapaxes(truth, -1, -2)[:, None]).mean()  # noqa: E731
     assert err(kinematic_rotations(noisy, torso_smoothing=2)) < err(kinematic_rotations(noisy))
+
+
+def test_smooth_rotations_leaves_a_coarsely_sampled_turn_alone():
+    from meshlab_filters.registration.kinematic_rotations import smooth_rotations
+
+    rng = np.random.default_rng(2)
+    turn = np.stack([_about(rng.normal(size=3), np.radians(1.0)) @ _about([0, 0, 1], np.radians(90.0 * x))
+                     for x in range(6)])  # 90 degrees per frame: rotation vectors near pi are ambiguous
+    np.testing.assert_array_equal(smooth_rotations(turn, 2), turn)
