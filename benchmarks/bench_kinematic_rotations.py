@@ -19,6 +19,10 @@ straight walk, z up, millimetres, 35 frames) and ``real_turn`` (09_12 from 2.5 s
    17, "today"), one after the other in the same run; their ``seconds`` (reading the meshes included) over
    the frames is the time per frame.
 
+With ``--before NAME`` the folder ``WORK/SEQ/NAME`` (a copy of ``registered_chain`` made by an earlier run of
+this script at another commit, e.g. ``registered_before``) is read as one more column, "register before",
+with its time per frame from its ``report.json``: the before/after of a change on the same tracked input.
+
 Then, per part, the angle of ``R_est @ R_true.T`` (degrees), mean over all frames (frame 1 is the
 reference: 0 for every method), for (a) :func:`~meshlab_filters.registration.kinematic_rotations.kinematic_rotations`
 of the TRUE joints (what joints can see at best), (b) of the TRACKED joints (the baseline), (c) ``register
@@ -59,6 +63,8 @@ SEQUENCES = {
                             "--scale", 1000, "--up", "z"],
     "real_turn": ["--motion", "bvh", "--bvh", "{mocap}/09_12.bvh", "--start", 2.5, "--frames", 40],
 }
+#: Label of the ``--before`` column.
+BEFORE = "register before"
 METHODS = {"chain, true joints": None, "chain, tracked joints": None, "register (new default)": "chain",
            "register --method thesis (today)": "thesis"}
 
@@ -108,7 +114,16 @@ def _registered(folder: Path, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return E, R
 
 
-def errors(d: Path) -> tuple[dict, dict]:
+def _before_seconds(folder: Path) -> float | None:
+    """Seconds per frame of the ``register`` stage recorded in ``folder/report.json`` (None when absent)."""
+    try:
+        summary = json.loads((folder / "report.json").read_text())["stages"]["register"]["summary"]
+        return summary["seconds"] / summary["frames"]
+    except (OSError, KeyError, ValueError, ZeroDivisionError):
+        return None
+
+
+def errors(d: Path, before: str | None = None) -> tuple[dict, dict]:
     """``({method: (n_frames, 15) degrees (NaN = not measured)}, {method: head (per step, accumulated, frame)})``."""
     gt = _skeletons(d / "gt" / "skeletons")
     tracked = _skeletons(d / "tracked" / "skeletons")
@@ -122,6 +137,8 @@ def errors(d: Path) -> tuple[dict, dict]:
     for label, method in METHODS.items():
         if method is not None:
             out[label], rots[label] = _registered(d / f"registered_{method}" / "skeletons", truth)
+    if before is not None:
+        out[BEFORE], rots[BEFORE] = _registered(d / before / "skeletons", truth)
     h = PART_NAMES.index("head")
     head = {}
     last = min(n, 40) - 1
@@ -156,7 +173,9 @@ def table(name: str, errs: dict, head: dict, per_frame: dict) -> tuple[str, dict
     lines.append("| head per step | " + " | ".join(f"{head[m][0]:.2f}°" for m in methods) + " |")
     lines.append(f"| head accumulated at frame {f} | " + " | ".join(f"{head[m][1]:.2f}°" for m in methods) + " |")
     lines.append("| register time per frame | — | — | " + f"{per_frame['chain']:.3f} s ({per_frame['chain'] / per_frame['thesis']:.2f}× today) | "
-                 f"{per_frame['thesis']:.3f} s |")
+                 f"{per_frame['thesis']:.3f} s |" + ("" if BEFORE not in errs else
+                                                    " — |" if per_frame.get("before") is None else
+                                                    f" {per_frame['before']:.3f} s (an earlier run) |"))
     chain, new = per_part["chain, tracked joints"], per_part["register (new default)"]
     lose = [f"{PART_NAMES[i]} ({new[i]:.2f}° vs {chain[i]:.2f}°)" for i in np.flatnonzero(new > chain + 0.005)]
     lines += ["", f"New default no worse than the chain (tracked joints) on {len(PART_NAMES) - len(lose)} of "
@@ -168,7 +187,31 @@ def table(name: str, errs: dict, head: dict, per_frame: dict) -> tuple[str, dict
            "head_step_thesis": head["register --method thesis (today)"][0],
            "head_acc_thesis": head["register --method thesis (today)"][1], "head_frame": f,
            "time_ratio": per_frame["chain"] / per_frame["thesis"]}
+    if BEFORE in per_part:
+        b = per_part[BEFORE]
+        row["before"] = float(np.nanmean(b))
+        row["worst_before"] = worst(b)
+        row["no_worse_before"] = len(PART_NAMES) - int(np.sum(b > chain + 0.005))
+        row["head_step_before"], row["head_acc_before"] = head[BEFORE][0], head[BEFORE][1]
+        lost = [f"{PART_NAMES[i]} ({new[i]:.2f}° vs {b[i]:.2f}°)" for i in np.flatnonzero(new > b + 0.05)]
+        lines += [f"Against before: worse by more than 0.05° on {len(lost)} of {len(PART_NAMES)} parts"
+                  + (f" ({', '.join(lost)})." if lost else ".")]
     return "\n".join(lines), row
+
+
+def summary_before(rows: dict) -> str:
+    """Before/after table (rows with a ``--before`` column only)."""
+    lines = ["| sequence | chain (tracked joints) | before | **after** | worst part, before → after | parts no worse "
+             "than chain, before → after | head per step, before → after | head accumulated, before → after |",
+             "|---|---:|---:|---:|---|---:|---:|---:|"]
+    for name, r in rows.items():
+        if "before" not in r:
+            continue
+        lines.append(f"| {name} | {r['chain']:.2f}° | {r['before']:.2f}° | **{r['new']:.2f}°** | {r['worst_before']} → "
+                     f"{r['worst_new']} | {r['no_worse_before']} → {r['no_worse']} | {r['head_step_before']:.2f}° → "
+                     f"{r['head_step']:.2f}° | {r['head_acc_before']:.2f}° → {r['head_acc']:.2f}° at frame "
+                     f"{r['head_frame']} |")
+    return "\n".join(lines)
 
 
 def summary(rows: dict) -> str:
@@ -190,15 +233,20 @@ def main(argv=None) -> str:
     ap.add_argument("--vertices", type=int, default=8000)
     ap.add_argument("--mocap", type=Path, default=MOCAP)
     ap.add_argument("--markdown", type=Path, help="also write the tables to this file")
+    ap.add_argument("--before", metavar="NAME", help="also read WORK/SEQ/NAME (an earlier run's registered_chain) "
+                                                     "as the column 'register before'")
     args = ap.parse_args(argv)
     texts, rows = [], {}
     for name in args.sequences:
         d, per_frame = prepare(args.work, name, args.vertices, args.mocap)
-        errs, head = errors(d)
+        before = args.before if args.before and (d / args.before / "skeletons").is_dir() else None
+        if before:
+            per_frame["before"] = _before_seconds(d / before)
+        errs, head = errors(d, before)
         n = len(errs["chain, true joints"])
         text, rows[name] = table(f"{name}, {n} frames, {args.vertices} vertices", errs, head, per_frame)
         texts.append(text)
-    text = summary(rows) + "\n\n" + "\n\n".join(texts)
+    text = summary(rows) + "\n\n" + ((summary_before(rows) + "\n\n") if args.before else "") + "\n\n".join(texts)
     print(text)
     if args.markdown:
         args.markdown.write_text(text + "\n")

@@ -266,7 +266,8 @@ def test_register_shows_progress_over_frames_and_pairs_without_a_terminal(gt_run
     assert "register: features: 5/5 frames" in [t.split(",")[0] for t in text]
     counts = [tuple(map(int, m.groups())) for m in (re.match(r"register: (\d+)/(\d+) pairs", t) for t in text) if m]
     pairs = counts[-1][1]
-    assert counts[-1] == (pairs, pairs) and pairs % 7 == 0 and 1 <= pairs // 7 <= 15  # t = 2, 5 frames: 4 + 3 per part
+    # 5 frames: the twists with t = 2 (4 + 3 pairs per part), the head with its icp_window 8 (4 + 3 + 2 + 1)
+    assert counts[-1] == (pairs, pairs) and (pairs - 10) % 7 == 0 and 1 <= (pairs - 10) // 7 <= 15
     assert [k for k, _ in counts] == list(range(10, pairs, 10)) + [pairs]              # > 30 steps: one per 10
     assert main(["--no-progress", "register", str(run), "--window", "2", "--features", "20", "--force"]) == 0
     assert len([r for r in caplog.records if r.name == "meshlab_filters.progress"]) == len(text)
