@@ -838,17 +838,6 @@ def _twist_links(part, V, N, L, F, FR, J, Rc, axis, criteria, refinement_iterati
                 refinement_iterations=int(refinement_iterations))
             res = register_twist(V[n][s_i], N[n][s_i], V[m][d_i], N[m][d_i], axis_point=mid, axis_direction=axis[m],
                                  init=init, criteria=criteria, **refine)
-            if opts.max_axis_disparity_ratio is not None:
-                # the axis check: the free ICP from the same start; when it fits much better, the tracked bone is
-                # not the part's axis and the twist about it would absorb the swing error
-                free = register_icp(V[n][s_i], N[n][s_i], V[m][d_i], N[m][d_i], init=init, error=opts.error,
-                                    criteria=criteria, normal_scale=opts.normal_scale, update=opts.update, **refine)
-                if res.error > opts.max_axis_disparity_ratio * free.error:
-                    log.debug("%s: twist %d -> %d not accepted (eq. 6.3 disparity %.3g about the bone, %.3g free)",
-                              part, n, m, res.error, free.error)
-                    pair_results[(part, n, m)] = res
-                    rejected.append((part, n, m))
-                    continue
             pair_results[(part, n, m)] = res
             if _link_failed(res, V[n][idx[n]], V[m][d_i]):
                 rejected.append((part, n, m))
@@ -877,6 +866,17 @@ def _twist_links(part, V, N, L, F, FR, J, Rc, axis, criteria, refinement_iterati
                           fitness)
                 rejected.append((part, n, m))
                 continue
+            if opts.max_axis_disparity_ratio is not None:
+                # the axis check (last: a second, free ICP, needed only for a twist that would be accepted): the
+                # free ICP from the same start; when it fits much better, the tracked bone is not the part's axis
+                # and the twist about it would absorb the swing error
+                free = register_icp(V[n][s_i], N[n][s_i], V[m][d_i], N[m][d_i], init=init, error=opts.error,
+                                    criteria=criteria, normal_scale=opts.normal_scale, update=opts.update, **refine)
+                if res.error > opts.max_axis_disparity_ratio * free.error:
+                    log.debug("%s: twist %d -> %d not accepted (eq. 6.3 disparity %.3g about the bone, %.3g free)",
+                              part, n, m, res.error, free.error)
+                    rejected.append((part, n, m))
+                    continue
             sigma = max(sigma, np.radians(MIN_TWIST_SIGMA))
             delta = signed_twist_angle(T[:3, :3] @ init[:3, :3].T, axis[m])
             links[(n, m)] = (delta, tw[k] / tw[1] / sigma ** 2)
