@@ -107,7 +107,7 @@ def check_frame(vertices, faces, *, vertex_colors=None, name: str | None = None,
             repairs.append(f"removed {int(zero.sum())} zero-area faces")
             ff = ff[~zero]
     if len(ff):
-        first = _kernels.first_row_occurrences(np.sort(ff, axis=1), len(v))  # np.unique(axis=0) is ~100x slower
+        first = _kernels.first_row_occurrences(_sorted_rows3(ff), len(v))  # np.unique(axis=0) is ~100x slower
         if len(first) < len(ff):
             repairs.append(f"removed {len(ff) - len(first)} duplicate faces")
             ff = ff[first]
@@ -134,7 +134,8 @@ def check_frame(vertices, faces, *, vertex_colors=None, name: str | None = None,
         nf = nf[:, [0, 2, 1]]
         repairs.append("faces were inside out (normals pointing inwards): flipped")
     # non-manifold edges: reported; the cleanup preset repairs them
-    edges = np.sort(np.vstack([nf[:, [0, 1]], nf[:, [1, 2]], nf[:, [2, 0]]]), axis=1)
+    u, w = np.concatenate([nf[:, 0], nf[:, 1], nf[:, 2]]), np.concatenate([nf[:, 1], nf[:, 2], nf[:, 0]])
+    edges = np.column_stack([np.minimum(u, w), np.maximum(u, w)])   # = np.sort(..., axis=1), without the sort
     counts = _kernels.unique_row_counts(edges, len(nv))
     nonmanifold = int((counts > 2).sum())
     if nonmanifold:
@@ -159,6 +160,15 @@ def check_frame(vertices, faces, *, vertex_colors=None, name: str | None = None,
     for w in warnings:
         log.warning("%s: %s", name, w)
     return FrameCheck(out, used, repairs, warnings, diag)
+
+
+def _sorted_rows3(rows: np.ndarray) -> np.ndarray:
+    """``np.sort(rows, axis=1)`` for ``(m, 3)`` integer rows, by a three-comparator sorting network
+    (``np.sort`` along rows of three costs ~5x more)."""
+    a, b, c = rows[:, 0], rows[:, 1], rows[:, 2]
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    first, rest = np.minimum(lo, c), np.maximum(lo, c)
+    return np.column_stack([first, np.minimum(hi, rest), np.maximum(hi, rest)])
 
 
 def check_sequence(frames) -> list:

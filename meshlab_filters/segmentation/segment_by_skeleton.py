@@ -563,6 +563,14 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
     n = len(v)
     normals = topology.vertex_normals if vertex_normals is None else \
         np.asarray(validate_per_vertex(vertex_normals, n, what="vertex normals", columns=3), np.float64)
+    uses_color = color_model is not None and vertex_colors is not None and color_model.n_frames > 0
+    memo_key = None
+    if not uses_color:
+        given = tuple(tuple(g) for g in fused_regions or ())
+        memo_key = (skeleton.joints, opts, given)
+        hit = _memo_get(topology, v, normals, memo_key)
+        if hit is not None:
+            return hit
     pdist = part_distances(vertex_bone_distances(v, skeleton, vertex_normals=normals, inward_rays=opts.inward_rays,
                                                  inward_cosine=opts.inward_cosine, topology=topology))
     n_relabelled = 0
@@ -630,7 +638,43 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
                                 topology.total_area, n_relabelled, n_color, restored)
     if result.missing_parts:
         log.info("segmentation lost parts: %s", ", ".join(result.missing_parts))
+    if memo_key is not None:
+        _memo_put(topology, v, normals, memo_key, result)
     return result
+
+
+#: Segmentations of a frame remembered in its topology's cache (:func:`segment_by_skeleton` called
+#: again with the same skeleton, options and fused regions answers from there).
+SEGMENTATION_MEMO = 3
+
+
+def _copy_result(r: SegmentationResult) -> SegmentationResult:
+    return SegmentationResult(r.labels.copy(), r.subpart_labels.copy(), r.fused_regions, r.part_areas.copy(),
+                              r.total_area, r.n_relabelled, r.n_color_changed, r.restored_parts)
+
+
+def _memo_get(topology: MeshTopology, v, normals, key):
+    """A copy of the remembered segmentation of this frame for ``key`` (joints, options, fused regions), or None.
+
+    The frame's first segmentation in the tracker is the one its reference was made with, the
+    sequence's reference is made with the recursion's last one: the same inputs, the same result.
+    """
+    entries = topology.cache.get("segmentations", same=(v, normals))
+    if not entries:
+        return None
+    joints, opts, given = key
+    for j, o, g, result in entries:
+        if o == opts and g == given and j.shape == joints.shape and np.array_equal(j, joints):
+            return _copy_result(result)
+    return None
+
+
+def _memo_put(topology: MeshTopology, v, normals, key, result: SegmentationResult) -> None:
+    entries = topology.cache.get("segmentations", same=(v, normals)) or []
+    joints, opts, given = key
+    entries = [*entries[-(SEGMENTATION_MEMO - 1):], (np.array(joints, copy=True), opts, given, _copy_result(result))] \
+        if SEGMENTATION_MEMO > 1 else [(np.array(joints, copy=True), opts, given, _copy_result(result))]
+    topology.cache.put("segmentations", entries, same=(v, normals))
 
 
 def nearest_bone_labels(vertices, skeleton: Skeleton) -> np.ndarray:

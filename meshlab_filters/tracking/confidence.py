@@ -55,7 +55,7 @@ import numpy as np
 
 from meshlab_filters.errors import InvalidParameterError
 from meshlab_filters.model.body_model import BONE_JOINT_INDICES, BONE_PART_IDS, BONES, MAIN_BONE, N_PARTS, PART_IDS, PART_NAMES
-from meshlab_filters.model.geometry import point_segment_distance, winding_number
+from meshlab_filters.model.geometry import point_segment_distances, winding_number
 from meshlab_filters.model.skeleton import Skeleton
 from meshlab_filters.model.topology import MeshTopology, mesh_topology
 from meshlab_filters.model.validation import validate_mesh
@@ -249,9 +249,10 @@ def inside_surface(points, vertices, faces, topology: MeshTopology) -> np.ndarra
     -------
     (k,) ndarray of bool
     """
-    from scipy.spatial import cKDTree
+    from meshlab_filters.segmentation._kernels import cached_kdtree
 
-    d, i = cKDTree(vertices).query(points)
+    # the frame's k-d tree, shared with the realignments of the frame through the topology's cache
+    d, i = cached_kdtree(vertices, cache=topology.cache).query(points)
     n = topology.vertex_normals[i]
     cos = np.einsum("ij,ij->i", points - vertices[i], n) / np.maximum(d, 1e-300)
     e = topology.edges
@@ -347,7 +348,7 @@ def part_confidence(vertices, faces, labels, skeleton: Skeleton, *, previous: Sk
     joint_in, bone_in = inside[:len(J)], inside[len(J):].reshape(len(_BONE_T), len(BONES))
 
     # nearest bone of every vertex
-    dist = np.stack([point_segment_distance(v, starts[b], ends[b]) for b in range(len(BONES))], axis=1)
+    dist = point_segment_distances(v, starts, ends)          # (n, 19), = a point_segment_distance per bone
     nearest_part = bone_part[np.argmin(dist, axis=1)]
     areas = np.bincount(lab, weights=topology.vertex_areas, minlength=N_PARTS + 1)
     total = topology.total_area if topology.total_area > 0 else 1.0

@@ -107,13 +107,19 @@ def _neighbour_max(values: np.ndarray, adjacency, rings: int) -> np.ndarray:
     has = np.diff(indptr) > 0
     starts = indptr[:-1][has]
     out = values.copy()
+    if not len(idx):
+        return out
+    # buffers reused round after round; vertices without neighbours never change
+    gathered = np.empty(len(idx), out.dtype)
+    red = np.empty(len(starts), out.dtype)
     for _ in range(rings):
-        red = np.maximum.reduceat(out[idx], starts) if len(idx) else np.zeros(0)
-        nxt = out.copy()
-        nxt[has] = np.maximum(out[has], red)
-        if np.array_equal(nxt, out):
+        np.take(out, idx, out=gathered)
+        np.maximum.reduceat(gathered, starts, out=red)
+        own = out[has]
+        np.maximum(own, red, out=red)
+        if np.array_equal(red, own):
             break
-        out = nxt
+        out[has] = red
     return out
 
 
@@ -144,7 +150,7 @@ def find_extremities(vertices, skeleton: Skeleton, topology: MeshTopology, *, ra
     h = skeleton.height()
     # the trunk's surface nearest the middle of the spine (not the neck, the thinnest place along it)
     middle = 0.5 * (skeleton["pelvis"] + skeleton["chest"])
-    seeds = np.argsort(np.linalg.norm(v - middle, axis=1), kind="stable")[:n_seeds]
+    seeds = _smallest(np.linalg.norm(v - middle, axis=1), n_seeds)
     graph = _edge_graph(v, topology)
     dist = dijkstra(graph, directed=False, indices=seeds, min_only=True)
     finite = np.isfinite(dist)
@@ -160,6 +166,16 @@ def find_extremities(vertices, skeleton: Skeleton, topology: MeshTopology, *, ra
             tips.append(int(c))
     tips_arr = np.array(tips, np.int64)
     return Extremities(tips_arr, d[tips_arr], d)
+
+
+def _smallest(values: np.ndarray, k: int) -> np.ndarray:
+    """``np.argsort(values, kind="stable")[:k]`` without sorting everything (ties in index order, NaN last)."""
+    n = len(values)
+    if k >= n or k <= 0 or not np.isfinite(values).all():
+        return np.argsort(values, kind="stable")[:max(k, 0)]
+    kth = np.partition(values, k - 1)[k - 1]
+    cand = np.flatnonzero(values <= kth)            # ascending indices: a stable sort keeps ties in order
+    return cand[np.argsort(values[cand], kind="stable")][:k]
 
 
 def _edge_graph(v, topology: MeshTopology):
@@ -455,20 +471,22 @@ def explained_distance(points, skeleton: Skeleton, *, cap: float) -> float:
     How well the skeleton explains a surface: a limb moved off its surface leaves it far from every
     bone. The cap keeps a few far points (phantom volume, a bump) from deciding.
     """
-    from meshlab_filters.model.geometry import point_segment_distance
+    from meshlab_filters.model.geometry import point_segment_distances
 
     a, b, _ = skeleton.bone_segments()
-    d = np.full(len(points), np.inf)
-    for i in range(len(a)):
-        d = np.minimum(d, point_segment_distance(points, a[i], b[i]))
+    if len(a) == 0:
+        d = np.full(len(points), np.inf)
+    else:
+        d = point_segment_distances(points, a, b).min(axis=1)     # the bits of the per-bone np.minimum
     return float(np.minimum(d, cap).mean())
 
 
 def _near_chain(points, skeleton: Skeleton, chain, radius: float) -> np.ndarray:
     """Points within ``radius`` of the bones of a limb chain."""
-    from meshlab_filters.model.geometry import point_segment_distance
+    from meshlab_filters.model.geometry import point_segment_distances
 
-    near = np.zeros(len(points), bool)
-    for a, b in zip(chain[:-1], chain[1:]):
-        near |= point_segment_distance(points, skeleton[a], skeleton[b]) <= radius
-    return near
+    if len(chain) < 2:
+        return np.zeros(len(points), bool)
+    starts = np.array([skeleton[a] for a in chain[:-1]])
+    ends = np.array([skeleton[b] for b in chain[1:]])
+    return (point_segment_distances(points, starts, ends) <= radius).any(axis=1)
