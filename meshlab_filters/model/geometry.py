@@ -104,25 +104,20 @@ def point_segment_distance(points, a, b) -> np.ndarray:
     return np.linalg.norm(points - (a + t[:, None] * d), axis=1)
 
 
-#: Points per block of :func:`point_segment_distances` (19 segments x 2048 x 8 bytes = 311 kB per buffer).
-SEGMENT_BLOCK = 2048
-
-
-def point_segment_distances(points, starts, ends, *, block: int = SEGMENT_BLOCK) -> np.ndarray:
+def point_segment_distances(points, starts, ends) -> np.ndarray:
     """Distance of every point to every segment: :func:`point_segment_distance` for many segments at once.
 
     The same floating-point operations as calling :func:`point_segment_distance` once per segment
-    and stacking the columns (the same bits; ``tests/test_geometry_batched.py`` checks it), laid out
-    segment-major in blocks of points and without the short-row reduction of ``np.linalg.norm``:
-    about 3x faster for the 19 bones of a 25,000-vertex frame.
+    and stacking the columns, hence the same bits (``tests/tracking/test_track_speedups.py`` checks
+    it): the foot parameter is the very ``(points - a) @ d`` product of one BLAS call per segment,
+    the rest runs coordinate by coordinate on contiguous rows instead of the short-row reduction of
+    ``np.linalg.norm`` (about 3x faster for the 19 bones of a 25,000-vertex frame).
 
     Parameters
     ----------
     points : (n, 3) array_like of float
     starts, ends : (k, 3) array_like of float
         The segments' ends (a zero-length segment is the point of ``starts``).
-    block : int
-        Points per block.
 
     Returns
     -------
@@ -131,32 +126,24 @@ def point_segment_distances(points, starts, ends, *, block: int = SEGMENT_BLOCK)
     """
     P = np.asarray(points, np.float64).reshape(-1, 3)
     A = np.asarray(starts, np.float64).reshape(-1, 3)
-    D = np.asarray(ends, np.float64).reshape(-1, 3) - A
+    B = np.asarray(ends, np.float64).reshape(-1, 3)
     k, n = len(A), len(P)
-    # |d|^2 as point_segment_distance takes it (a dot product, then the floor)
-    dd = np.array([max(float(d @ d), 1e-300) for d in D]).reshape(k, 1)
     out = np.empty((k, n))
     if n == 0 or k == 0:
         return out.T
     Pt = np.ascontiguousarray(P.T)
-    b = max(1, min(block, n))
-    tmp = np.empty((k, b))
-    dc = [D[:, c:c + 1] for c in range(3)]
-    ac = [A[:, c:c + 1] for c in range(3)]
-    for s in range(0, n, b):
-        e = min(n, s + b)
-        # (points - a) @ d: a stacked matmul makes the same BLAS call per segment as the (n, 3) @ (3,) one
-        t = (P[None, s:e, :] - A[:, None, :]) @ D[:, :, None]
-        t = t[:, :, 0]
-        t /= dd
-        np.clip(t, 0.0, 1.0, out=t)
-        acc = out[:, s:e]
-        tm = tmp[:, :e - s]
+    tm = np.empty(n)
+    for j in range(k):
+        a = A[j]
+        d = B[j] - a
+        # exactly point_segment_distance's foot parameter
+        t = np.clip((P - a) @ d / max(float(d @ d), 1e-300), 0.0, 1.0)
+        acc = out[j]
         for c in range(3):
-            # points - (a + t d), squared, summed over x, y, z in order (as the norm does)
-            np.multiply(t, dc[c], out=tm)
-            tm += ac[c]
-            np.subtract(Pt[c, s:e], tm, out=tm)
+            # points - (a + t d), squared, summed over x, y, z in order (as the norm's reduction does)
+            np.multiply(t, d[c], out=tm)
+            tm += a[c]
+            np.subtract(Pt[c], tm, out=tm)
             tm *= tm
             if c == 0:
                 acc[...] = tm
