@@ -128,6 +128,11 @@ class GeodesicSolver:
         self.method = method
         self.edge_lengths = _edge_lengths(v, e)
         self.graph = _graph(len(v), e, self.edge_lengths)
+        # The graph is symmetric entry for entry when its edges are unique (a mesh's always are): Dijkstra
+        # then runs on it as a directed graph, the same distances bit for bit as directed=False without
+        # scipy transposing the graph at every query. Edges given twice are summed in an order that may
+        # differ by direction: then the undirected search, as before.
+        self._directed = faces is not None or (self.graph != self.graph.T).nnz == 0
 
     @property
     def n_vertices(self) -> int:
@@ -160,8 +165,8 @@ class GeodesicSolver:
         """
         s = self._sources(sources)
         if s.ndim == 0:
-            return dijkstra(self.graph, directed=False, indices=int(s))
-        return dijkstra(self.graph, directed=False, indices=s, min_only=True)
+            return dijkstra(self.graph, directed=self._directed, indices=int(s))
+        return dijkstra(self.graph, directed=self._directed, indices=s, min_only=True)
 
     def compute_distance_per_source(self, sources) -> np.ndarray:
         """Distance of every vertex from each source vertex separately.
@@ -176,7 +181,7 @@ class GeodesicSolver:
             Row ``i`` is the distance from ``sources[i]``.
         """
         s = np.atleast_1d(self._sources(sources))
-        return dijkstra(self.graph, directed=False, indices=s)
+        return dijkstra(self.graph, directed=self._directed, indices=s)
 
     def __repr__(self) -> str:
         return (f"<GeodesicSolver {self.method}: {self.n_vertices} vertices, {len(self.edges)} edges, "

@@ -152,7 +152,7 @@ def find_extremities(vertices, skeleton: Skeleton, topology: MeshTopology, *, ra
     middle = 0.5 * (skeleton["pelvis"] + skeleton["chest"])
     seeds = _smallest(np.linalg.norm(v - middle, axis=1), n_seeds)
     graph = _edge_graph(v, topology)
-    dist = dijkstra(graph, directed=False, indices=seeds, min_only=True)
+    dist = dijkstra(graph, directed=True, indices=seeds, min_only=True)
     finite = np.isfinite(dist)
     d = np.where(finite, dist, -1.0)
     mean_edge = float(graph.data.mean()) if graph.nnz else 1.0       # each edge twice: the same mean
@@ -179,6 +179,13 @@ def _smallest(values: np.ndarray, k: int) -> np.ndarray:
 
 
 def _edge_graph(v, topology: MeshTopology):
+    """The frame's edge-length graph (kept in the topology's cache).
+
+    It is symmetric, entry for entry (:func:`~meshlab_filters.model.geodesic.edge_length_graph` of the
+    topology's unique edges), so every Dijkstra here runs on it as a directed graph: the same
+    distances, bit for bit, as ``directed=False``, without scipy transposing the graph at every call
+    (a quarter to four fifths of a limited search's time on a 25,000-vertex frame).
+    """
     cached = topology.cache.get("edge_length_graph", same=(v,))
     if cached is not None:
         return cached
@@ -274,7 +281,7 @@ def limb_hypotheses(vertices, skeleton: Skeleton, topology: MeshTopology, *, len
     roots = [int(np.argmin(np.linalg.norm(v - skeleton[LIMB_CHAINS[n][0]], axis=1))) for n in names]
     chain_len = np.array([sum(_chain_lengths(LIMB_CHAINS[n], L)) for n in names])
     # only the limbs' reach matters: a tip farther along the surface than the longest limb allows is no one's
-    root_d = dijkstra(graph, directed=False, indices=roots,
+    root_d = dijkstra(graph, directed=True, indices=roots,
                       limit=(1 + max_cost) * float(chain_len.max()) + path_slack * h)      # (limbs, n)
     g = root_d[:, ext.vertices]
     tips_now = np.array([skeleton[LIMB_CHAINS[n][-1]] for n in names])
@@ -312,7 +319,7 @@ def limb_hypotheses(vertices, skeleton: Skeleton, topology: MeshTopology, *, len
         tip = int(ext.vertices[k])
         chain = LIMB_CHAINS[name]
         seg = _chain_lengths(chain, L)
-        d_tip = dijkstra(graph, directed=False, indices=tip, limit=1.5 * chain_len[r])
+        d_tip = dijkstra(graph, directed=True, indices=tip, limit=1.5 * chain_len[r])
         # the limb: vertices near a shortest path from the tip to the root (not the trunk beyond)
         limb_idx = np.flatnonzero(d_tip + root_d[r] <= root_d[r, tip] + path_slack * h)
         d_limb, v_limb = d_tip[limb_idx], v[limb_idx]
@@ -377,7 +384,7 @@ def limb_band_distances(vertices, skeleton: Skeleton, topology: MeshTopology, *,
     out: dict[str, float] = {}
     for name, hy in hyp.items():
         chain = LIMB_CHAINS[name]
-        d_tip = dijkstra(graph, directed=False, indices=hy.tip_vertex)
+        d_tip = dijkstra(graph, directed=True, indices=hy.tip_vertex)
         for j in chain[1:]:
             near = np.argsort(np.linalg.norm(v - skeleton[j], axis=1), kind="stable")[:n_nearest]
             dj = d_tip[near]

@@ -149,3 +149,22 @@ def test_repeated_segmentation_is_answered_from_the_frame_cache_and_is_a_copy(fr
     a = S.segment_by_skeleton(v, f, other, topology=topo)
     b = S.segment_by_skeleton(v, f, other, topology=mesh_topology(v, f))
     assert np.array_equal(a.labels, b.labels)
+
+
+def test_dijkstra_on_the_symmetric_edge_graph_runs_directed_with_the_same_bits(frame):
+    from scipy.sparse.csgraph import dijkstra
+
+    from meshlab_filters.model.geodesic import GeodesicSolver
+
+    topo = mesh_topology(frame.vertices, frame.faces)
+    g = FL._edge_graph(frame.vertices, topo)
+    assert (g != g.T).nnz == 0
+    for kw in ({"indices": [0, 50, 900], "limit": 0.5}, {"indices": [3, 4, 5], "min_only": True}, {"indices": 17}):
+        assert np.array_equal(dijkstra(g, directed=True, **kw), dijkstra(g, directed=False, **kw))
+    solver = GeodesicSolver(frame.vertices, frame.faces)
+    assert solver._directed
+    assert np.array_equal(solver.compute_distance_per_source([1, 2]), dijkstra(solver.graph, directed=False, indices=[1, 2]))
+    # edges listed twice (both directions): summed weights, the undirected search kept
+    e = topo.edges
+    twice = GeodesicSolver(frame.vertices, edges=np.vstack([e, e[:, ::-1], e[:7]]))
+    assert np.array_equal(twice.compute_distance(0), dijkstra(twice.graph, directed=False, indices=0))
