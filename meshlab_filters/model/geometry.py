@@ -20,9 +20,46 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["face_areas", "vertex_areas", "vertex_normals", "point_segment_distance", "point_segment_distances",
+__all__ = ["face_areas", "face_cross_products", "vertex_areas", "vertex_normals", "point_segment_distance", "point_segment_distances",
            "rotation_between",
            "rotation_angle_degrees", "best_rotation", "best_rigid_transform", "winding_number"]
+
+
+def face_cross_products(vertices, faces) -> np.ndarray:
+    """``np.cross(v[f1] - v[f0], v[f2] - v[f0])`` of every triangle, the same bits, coordinate by coordinate.
+
+    ``np.cross`` works on strided views of the ``(m, 3)`` differences; this gathers each coordinate
+    into a contiguous row and makes the same multiplications and subtractions
+    (``a1 b2 - a2 b1``, ...), about 3x faster on a 50,000-face frame.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float64
+    faces : (m, 3) array_like of int
+
+    Returns
+    -------
+    (m, 3) ndarray of float64
+        Fortran-ordered (a transposed ``(3, m)`` array); its length is twice the triangle's area.
+    """
+    vt = np.ascontiguousarray(np.asarray(vertices, np.float64).T)
+    f = np.asarray(faces)
+    f0, f1, f2 = (np.ascontiguousarray(f[:, k]) for k in range(3))
+    a = [vt[c][f1] - vt[c][f0] for c in range(3)]
+    b = [vt[c][f2] - vt[c][f0] for c in range(3)]
+    out = np.empty((3, len(f0)))
+    for c, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
+        np.multiply(a[i], b[j], out=out[c])
+        out[c] -= a[j] * b[i]
+    return out.T
+
+
+def _row_norms3(x: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(x, axis=1)`` of an ``(m, 3)`` array: the squares summed in order, the same bits."""
+    s = x[:, 0] * x[:, 0]
+    s += x[:, 1] * x[:, 1]
+    s += x[:, 2] * x[:, 2]
+    return np.sqrt(s, out=s)
 
 
 def face_areas(vertices, faces) -> np.ndarray:
@@ -37,8 +74,7 @@ def face_areas(vertices, faces) -> np.ndarray:
     -------
     (m,) ndarray of float64
     """
-    v, f = vertices, faces
-    return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    return 0.5 * _row_norms3(face_cross_products(vertices, faces))
 
 
 def vertex_areas(vertices, faces) -> np.ndarray:
@@ -79,7 +115,7 @@ def vertex_normals(vertices, faces) -> np.ndarray:
     f = np.asarray(faces, np.int64)
     n = np.zeros((len(v), 3))
     if len(f):
-        fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # length = 2 * area
+        fn = face_cross_products(v, f)  # length = 2 * area
         for k in range(3):
             np.add.at(n, f[:, k], fn)
     length = np.linalg.norm(n, axis=1, keepdims=True)

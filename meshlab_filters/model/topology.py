@@ -297,10 +297,12 @@ def mesh_topology(vertices, faces) -> MeshTopology:
     fo = stable_argsort(f.ravel())
     inc = sp.csr_matrix((np.ones(3 * m, np.float32), fo // 3, np.searchsorted(f.ravel()[fo], np.arange(n + 1))),
                         shape=(n, m))
-    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    farea = 0.5 * np.linalg.norm(cross, axis=1)
+    from meshlab_filters.model.geometry import _row_norms3, face_cross_products
+
+    cross = face_cross_products(v, f)          # = np.cross(v[f1] - v[f0], v[f2] - v[f0]), the same bits
+    farea = 0.5 * _row_norms3(cross)
     varea = np.bincount(f.ravel(), weights=np.repeat(farea / 3.0, 3), minlength=n)
     vn = np.stack([np.bincount(f.ravel(), weights=np.repeat(cross[:, k], 3), minlength=n) for k in range(3)], axis=1)
-    norm = np.linalg.norm(vn, axis=1)
+    norm = _row_norms3(vn)
     vn[norm > 0] /= norm[norm > 0, None]
     return MeshTopology(f, e, adj, inc, varea, vn, farea)

@@ -168,3 +168,17 @@ def test_dijkstra_on_the_symmetric_edge_graph_runs_directed_with_the_same_bits(f
     e = topo.edges
     twice = GeodesicSolver(frame.vertices, edges=np.vstack([e, e[:, ::-1], e[:7]]))
     assert np.array_equal(twice.compute_distance(0), dijkstra(twice.graph, directed=False, indices=0))
+
+
+def test_face_cross_products_and_topology_areas_normals_equal_np_cross(frame):
+    v, f = frame.vertices, frame.faces
+    ref = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    assert np.array_equal(G.face_cross_products(v, f), ref)
+    assert np.array_equal(G.face_areas(v, f), 0.5 * np.linalg.norm(ref, axis=1))
+    topo = mesh_topology(v, f)
+    assert np.array_equal(topo.face_areas, 0.5 * np.linalg.norm(ref, axis=1))
+    vn = np.stack([np.bincount(f.ravel(), weights=np.repeat(ref[:, k], 3), minlength=len(v)) for k in range(3)], axis=1)
+    norm = np.linalg.norm(vn, axis=1)
+    vn[norm > 0] /= norm[norm > 0, None]
+    assert np.array_equal(topo.vertex_normals, vn)
+    assert G.face_cross_products(np.zeros((3, 3)), np.zeros((0, 3), np.int64)).shape == (0, 3)
