@@ -7,7 +7,11 @@ timed once, at its outermost call). No profiler runs, so Python-heavy code is no
 baseline measured in the same run is pymeshlab loading and saving each frame once (the issue's
 yardstick): the last line gives ``track``'s time per frame (start-up included) as a ratio to it.
 
-    python benchmarks/bench_track_stages.py --data DIR --ref 168e009 [--repeat 3] [--markdown]
+    python benchmarks/bench_track_stages.py --data DIR --ref 168e009 [--repeat 3] [--markdown] [--cpu]
+
+``--cpu`` times with the process's CPU time (all its threads) instead of the wall clock: on a machine
+shared with other jobs the wall clock of the same code varies by 30 % and more between runs, the CPU
+time much less (it still includes the effects of a shared cache).
 """
 from __future__ import annotations
 
@@ -59,7 +63,8 @@ STAGES = [
 _RUN = r'''
 import functools, importlib, json, sys, tempfile, time
 from pathlib import Path
-t0 = time.perf_counter()
+clock = time.process_time if sys.argv[3] == "cpu" else time.perf_counter
+t0 = clock()
 stages = json.loads(sys.argv[2])
 acc = {}
 def wrap(fn, label):
@@ -69,16 +74,16 @@ def wrap(fn, label):
         if depth[0]:
             return fn(*a, **k)
         depth[0] += 1
-        s = time.perf_counter()
+        s = clock()
         try:
             return fn(*a, **k)
         finally:
             depth[0] -= 1
             c, t = acc.get(label, (0, 0.0))
-            acc[label] = (c + 1, t + time.perf_counter() - s)
+            acc[label] = (c + 1, t + clock() - s)
     return timed
 from meshlab_filters.pipeline.track_folder import track_folder as _tf   # noqa: F401 (imports counted in "start-up")
-t_import = time.perf_counter() - t0
+t_import = clock() - t0
 for mod, attr, label in stages:
     try:
         m = importlib.import_module(mod)
@@ -104,7 +109,7 @@ frames = sorted((seq / "frames").glob("*.ply"))
 with tempfile.TemporaryDirectory() as t:
     s = tfm.track_folder(seq / "frames", Path(t) / "out", skeleton=seq / "gt" / "skeletons" / "frame_0001.json",
                          progress=False)
-print(json.dumps({"seconds": time.perf_counter() - t0, "imports": t_import, "frames": len(frames),
+print(json.dumps({"seconds": clock() - t0, "imports": t_import, "frames": len(frames),
                   "done": len(s.done), "stages": acc}))
 '''
 
@@ -112,14 +117,15 @@ _BASELINE = r'''
 import sys, tempfile, time
 from pathlib import Path
 import pymeshlab
+clock = time.process_time if sys.argv[2] == "cpu" else time.perf_counter
 frames = sorted((Path(sys.argv[1]) / "frames").glob("*.ply"))
 with tempfile.TemporaryDirectory() as t:
-    t0 = time.perf_counter()
+    t0 = clock()
     for f in frames:
         ms = pymeshlab.MeshSet()
         ms.load_new_mesh(str(f))
         ms.save_current_mesh(str(Path(t) / f.name))
-    print((time.perf_counter() - t0) / len(frames))
+    print((clock() - t0) / len(frames))
 '''
 
 
@@ -136,6 +142,9 @@ def main(argv=None) -> int:
     ap.add_argument("--ref", required=True, help="the commit to compare with (e.g. the last before this change)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--markdown", action="store_true", help="print the table as markdown")
+    ap.add_argument("--cpu", action="store_true",
+                    help="time with the process's CPU time instead of the wall clock (steadier on a shared machine; "
+                         "the baseline too)")
     args = ap.parse_args(argv)
     stages = json.dumps(STAGES)
     runs = {"ref": [], "now": []}
@@ -145,9 +154,10 @@ def main(argv=None) -> int:
         subprocess.run(["git", "-C", str(REPO), "worktree", "add", "-q", "--detach", str(wt), args.ref], check=True)
         try:
             for _ in range(args.repeat):
-                base.append(float(_python(_BASELINE, REPO, args.data)))
-                runs["ref"].append(json.loads(_python(_RUN, wt, args.data, stages)))
-                runs["now"].append(json.loads(_python(_RUN, REPO, args.data, stages)))
+                clock = "cpu" if args.cpu else "wall"
+                base.append(float(_python(_BASELINE, REPO, args.data, clock)))
+                runs["ref"].append(json.loads(_python(_RUN, wt, args.data, stages, clock)))
+                runs["now"].append(json.loads(_python(_RUN, REPO, args.data, stages, clock)))
         finally:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(wt)], check=False)
     n = runs["now"][0]["frames"]
@@ -180,7 +190,8 @@ def main(argv=None) -> int:
             print(f"{label:44s} {r:9.3f} {str(c[0]):>6s} {w:9.3f} {str(c[1]):>6s} {ratio:>8s}")
     print(f"frames {n}; pymeshlab load+save {1000 * b:.1f} ms/frame; track per frame: "
           f"{args.ref} {1000 * total[0] / n:.0f} ms = {total[0] / n / b:.1f}x, "
-          f"now {1000 * total[1] / n:.0f} ms = {total[1] / n / b:.1f}x (medians of {args.repeat} alternate runs)")
+          f"now {1000 * total[1] / n:.0f} ms = {total[1] / n / b:.1f}x (medians of {args.repeat} alternate runs, "
+          f"{'CPU' if args.cpu else 'wall'} time)")
     return 0
 
 

@@ -580,6 +580,7 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
         # level 1: subparts
         sdist = _kernels.min_over_column_groups(pdist, np.flatnonzero(np.r_[True, np.diff(SUBPART_OF_PART_ID[1:]) != 0]))
         sub = sdist.argmin(axis=1) + 1
+        nearest_sub = sub
         groups = None
         if opts.intersections:
             pairs = fused_subpart_pairs(keep_largest_patches(sub, topology) if opts.filtering else sub, topology,
@@ -600,7 +601,7 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
             kept = keep_largest_patches(sub, topology, groups=groups, min_patch_ratio=opts.min_patch_ratio)
             n_relabelled += int((kept == 0).sum())
             sub = relabel_from_neighbours(kept, topology, n_labels=len(SUBPART_NAMES) + 1)
-            sub[sub == 0] = (sdist.argmin(axis=1) + 1)[sub == 0]
+            sub[sub == 0] = nearest_sub[sub == 0]
         # level 2: parts of each (possibly fused) region
         region_of_sub = groups if groups is not None else np.arange(len(SUBPART_NAMES) + 1)
         region = region_of_sub[sub]
