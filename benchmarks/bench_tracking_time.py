@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/bench_tracking_time.py --data DIR [--only spin,turn] [--frames 20] [--rounds 2]
+    python benchmarks/bench_tracking_time.py --data DIR [--only spin,turn] [--frames 20] [--rounds 2] [--cpu]
 
 ``DIR`` holds the real-motion sequences of ``bench_real_motion.py``. Each round tracks the first
 ``--frames`` frames of every sequence with the defaults, then with ``recover_limbs``, ``reanchor_trunk``,
@@ -24,12 +24,12 @@ from bench_segmentation import load_sequence
 from meshlab_filters.tracking.track_frame import SequenceTracker
 
 
-def seconds_per_frame(frames, options) -> float:
+def seconds_per_frame(frames, options, clock=time.perf_counter) -> float:
     tr = SequenceTracker(**options)
-    t0 = time.perf_counter()
+    t0 = clock()
     for i, fr in enumerate(frames):
         tr.track(fr["v"], fr["f"], initial_skeleton=fr["s"] if i == 0 else None)
-    return (time.perf_counter() - t0) / len(frames)
+    return (clock() - t0) / len(frames)
 
 
 def main(argv=None) -> int:
@@ -38,7 +38,10 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="")
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--cpu", action="store_true",
+                    help="CPU time of the process instead of the wall clock (steadier on a shared machine)")
     a = ap.parse_args(argv)
+    clock = time.process_time if a.cpu else time.perf_counter
     only = set(filter(None, a.only.split(",")))
     print("| sequence | body | s/frame, recovery on | s/frame, off | ratio |\n|---|---|---|---|---|")
     ratios = []
@@ -50,8 +53,8 @@ def main(argv=None) -> int:
         frames = list(load_sequence(d, limit=a.frames))
         on, off = [], []
         for _ in range(a.rounds):
-            on.append(seconds_per_frame(frames, {}))
-            off.append(seconds_per_frame(frames, OFF))
+            on.append(seconds_per_frame(frames, {}, clock))
+            off.append(seconds_per_frame(frames, OFF, clock))
         t_on, t_off = statistics.median(on), statistics.median(off)
         ratios.append(t_on / t_off)
         print(f"| {name} | {body} | {t_on:.3f} | {t_off:.3f} | {t_on / t_off:.2f} |", flush=True)

@@ -386,7 +386,7 @@ def limb_band_distances(vertices, skeleton: Skeleton, topology: MeshTopology, *,
         chain = LIMB_CHAINS[name]
         d_tip = dijkstra(graph, directed=True, indices=hy.tip_vertex)
         for j in chain[1:]:
-            near = np.argsort(np.linalg.norm(v - skeleton[j], axis=1), kind="stable")[:n_nearest]
+            near = _smallest(np.linalg.norm(v - skeleton[j], axis=1), n_nearest)
             dj = d_tip[near]
             dj = dj[np.isfinite(dj)]
             if len(dj):
