@@ -184,7 +184,7 @@ def main(argv=None) -> int:
         ratio = f"{w / r:.2f}" if r > 0 else "-"
         if args.markdown:
             lab = label.strip().replace("|", "/")
-            indent = "&nbsp;" * (2 * (len(label) - len(label.lstrip())))
+            indent = "· " * ((len(label) - len(label.lstrip())) // 2)     # one dot per level of nesting
             print(f"| {indent}{lab} | {r:.3f} | {c[0]} | {w:.3f} | {c[1]} | {ratio} |")
         else:
             print(f"{label:44s} {r:9.3f} {str(c[0]):>6s} {w:9.3f} {str(c[1]):>6s} {ratio:>8s}")

@@ -578,25 +578,8 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
 
     if opts.hierarchy:
         # level 1: subparts
-        sdist = _kernels.min_over_column_groups(pdist, np.flatnonzero(np.r_[True, np.diff(SUBPART_OF_PART_ID[1:]) != 0]))
-        sub = sdist.argmin(axis=1) + 1
+        sdist, sub, groups, fused = _subparts_and_fused_regions(pdist, topology, opts, fused_regions)
         nearest_sub = sub
-        groups = None
-        if opts.intersections:
-            pairs = fused_subpart_pairs(keep_largest_patches(sub, topology) if opts.filtering else sub, topology,
-                                        min_contact_edges=opts.min_contact_edges)
-            for g in fused_regions or ():
-                g = tuple(g)
-                unknown = [x for x in g if x not in SUBPART_IDS]
-                if unknown:
-                    raise InvalidParameterError(f"unknown subpart(s) {unknown} in fused_regions; "
-                                     f"expected names of {SUBPART_NAMES}")
-                pairs = list(pairs) + [(g[0], x) for x in g[1:]]
-            groups = fused_groups(pairs)
-            for gid in np.unique(groups[1:]):
-                members = tuple(SUBPART_NAMES[i - 1] for i in np.flatnonzero(groups == gid) if i > 0)
-                if len(members) > 1:
-                    fused.append(members)
         if opts.filtering:
             kept = keep_largest_patches(sub, topology, groups=groups, min_patch_ratio=opts.min_patch_ratio)
             n_relabelled += int((kept == 0).sum())
@@ -642,6 +625,73 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
     if memo_key is not None:
         _memo_put(topology, v, normals, memo_key, result)
     return result
+
+
+def _subparts_and_fused_regions(pdist, topology: MeshTopology, opts: SegmentationOptions, fused_regions):
+    """Level 1 of :func:`segment_by_skeleton`: subpart distances, nearest subparts, fused groups and regions."""
+    sdist = _kernels.min_over_column_groups(pdist, np.flatnonzero(np.r_[True, np.diff(SUBPART_OF_PART_ID[1:]) != 0]))
+    sub = sdist.argmin(axis=1) + 1
+    groups = None
+    fused: list[tuple[str, ...]] = []
+    if opts.intersections:
+        pairs = fused_subpart_pairs(keep_largest_patches(sub, topology) if opts.filtering else sub, topology,
+                                    min_contact_edges=opts.min_contact_edges)
+        for g in fused_regions or ():
+            g = tuple(g)
+            unknown = [x for x in g if x not in SUBPART_IDS]
+            if unknown:
+                raise InvalidParameterError(f"unknown subpart(s) {unknown} in fused_regions; "
+                                 f"expected names of {SUBPART_NAMES}")
+            pairs = list(pairs) + [(g[0], x) for x in g[1:]]
+        groups = fused_groups(pairs)
+        for gid in np.unique(groups[1:]):
+            members = tuple(SUBPART_NAMES[i - 1] for i in np.flatnonzero(groups == gid) if i > 0)
+            if len(members) > 1:
+                fused.append(members)
+    return sdist, sub, groups, fused
+
+
+def segment_fused_regions(vertices, faces, skeleton: Skeleton, *, vertex_normals=None,
+                          topology: MeshTopology | None = None, fused_regions=None,
+                          options: SegmentationOptions | None = None, **overrides) -> tuple:
+    """``segment_by_skeleton(...).fused_regions`` without the rest of the segmentation.
+
+    The fused regions are found at the first level (subparts, section 4.2.3); labelling the parts,
+    filtering and relabelling (the larger share of a segmentation's time) do not change them. The
+    tracker needs only these of the recursion's last segmentation (the final, narrow-cone one keeps
+    them), so it can skip the rest.
+
+    Parameters
+    ----------
+    vertices, faces, skeleton, vertex_normals, topology, fused_regions, options, **overrides
+        As for :func:`segment_by_skeleton` (colours play no part in the fused regions).
+
+    Returns
+    -------
+    tuple of tuple of str
+        Exactly ``segment_by_skeleton(vertices, faces, skeleton, ...).fused_regions`` for the same
+        arguments.
+    """
+    opts = SegmentationOptions.from_keywords(options, **overrides)
+    if not isinstance(skeleton, Skeleton):
+        raise TypeError(f"expected a Skeleton, got {type(skeleton).__name__}")
+    if topology is None:
+        v, f = validate_mesh(vertices, faces)
+        topology = mesh_topology(v, f)
+    else:
+        v = np.asarray(vertices, np.float64)
+        if len(v) != topology.n_vertices:
+            raise InvalidMeshError(f"topology is for {topology.n_vertices} vertices, got {len(v)} vertices")
+    normals = topology.vertex_normals if vertex_normals is None else \
+        np.asarray(validate_per_vertex(vertex_normals, len(v), what="vertex normals", columns=3), np.float64)
+    if not opts.hierarchy:
+        return ()
+    hit = _memo_get(topology, v, normals, (skeleton.joints, opts, tuple(tuple(g) for g in fused_regions or ())))
+    if hit is not None:
+        return hit.fused_regions
+    pdist = part_distances(vertex_bone_distances(v, skeleton, vertex_normals=normals, inward_rays=opts.inward_rays,
+                                                 inward_cosine=opts.inward_cosine, topology=topology))
+    return tuple(_subparts_and_fused_regions(pdist, topology, opts, fused_regions)[3])
 
 
 #: Segmentations of a frame remembered in its topology's cache (:func:`segment_by_skeleton` called
@@ -701,4 +751,4 @@ def part_colors(labels) -> np.ndarray:
 
 __all__ = ["vertex_bone_distances", "part_distances", "keep_largest_patches",
            "relabel_from_neighbours", "fused_subpart_pairs", "restore_lost_parts", "ColorModel", "refine_by_color",
-           "SegmentationOptions", "SegmentationResult", "segment_by_skeleton", "nearest_bone_labels", "part_colors", "SUBPART_NAMES", "SUBPART_IDS", "PART_IDS"]
+           "SegmentationOptions", "SegmentationResult", "segment_by_skeleton", "segment_fused_regions", "nearest_bone_labels", "part_colors", "SUBPART_NAMES", "SUBPART_IDS", "PART_IDS"]

@@ -182,3 +182,25 @@ def test_face_cross_products_and_topology_areas_normals_equal_np_cross(frame):
     vn[norm > 0] /= norm[norm > 0, None]
     assert np.array_equal(topo.vertex_normals, vn)
     assert G.face_cross_products(np.zeros((3, 3)), np.zeros((0, 3), np.int64)).shape == (0, 3)
+
+
+def test_segment_fused_regions_equals_the_segmentations_fused_regions():
+    from meshlab_filters.synthetic import generate_frame
+
+    touch = generate_frame(24, motion="touch", frames=40, vertices=3000)
+    walk = generate_frame(3, motion="walk", frames=40, vertices=3000)
+    seen = set()
+    for fr in (touch, walk):
+        for seed in range(3):
+            sk = fr.skeleton.copy()
+            sk.joints += np.random.default_rng(seed).normal(scale=0.02 * sk.height(), size=sk.joints.shape)
+            for kw in ({}, {"inward_cosine": -0.3}, {"fused_regions": [("l_arm", "r_leg")]}, {"filtering": False},
+                       {"hierarchy": False}, {"intersections": False}):
+                want = S.segment_by_skeleton(fr.vertices, fr.faces, sk, topology=mesh_topology(fr.vertices, fr.faces),
+                                             **kw).fused_regions
+                got = S.segment_fused_regions(fr.vertices, fr.faces, sk, **kw)
+                assert got == want, (kw, got, want)
+                seen.add(bool(want))
+    assert seen == {True, False}          # both fused and unfused frames were compared
+    with pytest.raises(Exception, match="unknown subpart"):
+        S.segment_fused_regions(walk.vertices, walk.faces, walk.skeleton, fused_regions=[("l_arm", "tail")])
