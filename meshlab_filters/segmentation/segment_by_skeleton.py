@@ -563,6 +563,14 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
     n = len(v)
     normals = topology.vertex_normals if vertex_normals is None else \
         np.asarray(validate_per_vertex(vertex_normals, n, what="vertex normals", columns=3), np.float64)
+    uses_color = color_model is not None and vertex_colors is not None and color_model.n_frames > 0
+    memo_key = None
+    if not uses_color:
+        given = tuple(tuple(g) for g in fused_regions or ())
+        memo_key = (skeleton.joints, opts, given)
+        hit = _memo_get(topology, v, normals, memo_key)
+        if hit is not None:
+            return hit
     pdist = part_distances(vertex_bone_distances(v, skeleton, vertex_normals=normals, inward_rays=opts.inward_rays,
                                                  inward_cosine=opts.inward_cosine, topology=topology))
     n_relabelled = 0
@@ -570,29 +578,13 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
 
     if opts.hierarchy:
         # level 1: subparts
-        sdist = _kernels.min_over_column_groups(pdist, np.flatnonzero(np.r_[True, np.diff(SUBPART_OF_PART_ID[1:]) != 0]))
-        sub = sdist.argmin(axis=1) + 1
-        groups = None
-        if opts.intersections:
-            pairs = fused_subpart_pairs(keep_largest_patches(sub, topology) if opts.filtering else sub, topology,
-                                        min_contact_edges=opts.min_contact_edges)
-            for g in fused_regions or ():
-                g = tuple(g)
-                unknown = [x for x in g if x not in SUBPART_IDS]
-                if unknown:
-                    raise InvalidParameterError(f"unknown subpart(s) {unknown} in fused_regions; "
-                                     f"expected names of {SUBPART_NAMES}")
-                pairs = list(pairs) + [(g[0], x) for x in g[1:]]
-            groups = fused_groups(pairs)
-            for gid in np.unique(groups[1:]):
-                members = tuple(SUBPART_NAMES[i - 1] for i in np.flatnonzero(groups == gid) if i > 0)
-                if len(members) > 1:
-                    fused.append(members)
+        sdist, sub, groups, fused = _subparts_and_fused_regions(pdist, topology, opts, fused_regions)
+        nearest_sub = sub
         if opts.filtering:
             kept = keep_largest_patches(sub, topology, groups=groups, min_patch_ratio=opts.min_patch_ratio)
             n_relabelled += int((kept == 0).sum())
             sub = relabel_from_neighbours(kept, topology, n_labels=len(SUBPART_NAMES) + 1)
-            sub[sub == 0] = (sdist.argmin(axis=1) + 1)[sub == 0]
+            sub[sub == 0] = nearest_sub[sub == 0]
         # level 2: parts of each (possibly fused) region
         region_of_sub = groups if groups is not None else np.arange(len(SUBPART_NAMES) + 1)
         region = region_of_sub[sub]
@@ -630,7 +622,110 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
                                 topology.total_area, n_relabelled, n_color, restored)
     if result.missing_parts:
         log.info("segmentation lost parts: %s", ", ".join(result.missing_parts))
+    if memo_key is not None:
+        _memo_put(topology, v, normals, memo_key, result)
     return result
+
+
+def _subparts_and_fused_regions(pdist, topology: MeshTopology, opts: SegmentationOptions, fused_regions):
+    """Level 1 of :func:`segment_by_skeleton`: subpart distances, nearest subparts, fused groups and regions."""
+    sdist = _kernels.min_over_column_groups(pdist, np.flatnonzero(np.r_[True, np.diff(SUBPART_OF_PART_ID[1:]) != 0]))
+    sub = sdist.argmin(axis=1) + 1
+    groups = None
+    fused: list[tuple[str, ...]] = []
+    if opts.intersections:
+        pairs = fused_subpart_pairs(keep_largest_patches(sub, topology) if opts.filtering else sub, topology,
+                                    min_contact_edges=opts.min_contact_edges)
+        for g in fused_regions or ():
+            g = tuple(g)
+            unknown = [x for x in g if x not in SUBPART_IDS]
+            if unknown:
+                raise InvalidParameterError(f"unknown subpart(s) {unknown} in fused_regions; "
+                                 f"expected names of {SUBPART_NAMES}")
+            pairs = list(pairs) + [(g[0], x) for x in g[1:]]
+        groups = fused_groups(pairs)
+        for gid in np.unique(groups[1:]):
+            members = tuple(SUBPART_NAMES[i - 1] for i in np.flatnonzero(groups == gid) if i > 0)
+            if len(members) > 1:
+                fused.append(members)
+    return sdist, sub, groups, fused
+
+
+def segment_fused_regions(vertices, faces, skeleton: Skeleton, *, vertex_normals=None,
+                          topology: MeshTopology | None = None, fused_regions=None,
+                          options: SegmentationOptions | None = None, **overrides) -> tuple:
+    """``segment_by_skeleton(...).fused_regions`` without the rest of the segmentation.
+
+    The fused regions are found at the first level (subparts, section 4.2.3); labelling the parts,
+    filtering and relabelling (the larger share of a segmentation's time) do not change them. The
+    tracker needs only these of the recursion's last segmentation (the final, narrow-cone one keeps
+    them), so it can skip the rest.
+
+    Parameters
+    ----------
+    vertices, faces, skeleton, vertex_normals, topology, fused_regions, options, **overrides
+        As for :func:`segment_by_skeleton` (colours play no part in the fused regions).
+
+    Returns
+    -------
+    tuple of tuple of str
+        Exactly ``segment_by_skeleton(vertices, faces, skeleton, ...).fused_regions`` for the same
+        arguments.
+    """
+    opts = SegmentationOptions.from_keywords(options, **overrides)
+    if not isinstance(skeleton, Skeleton):
+        raise TypeError(f"expected a Skeleton, got {type(skeleton).__name__}")
+    if topology is None:
+        v, f = validate_mesh(vertices, faces)
+        topology = mesh_topology(v, f)
+    else:
+        v = np.asarray(vertices, np.float64)
+        if len(v) != topology.n_vertices:
+            raise InvalidMeshError(f"topology is for {topology.n_vertices} vertices, got {len(v)} vertices")
+    normals = topology.vertex_normals if vertex_normals is None else \
+        np.asarray(validate_per_vertex(vertex_normals, len(v), what="vertex normals", columns=3), np.float64)
+    if not opts.hierarchy:
+        return ()
+    hit = _memo_get(topology, v, normals, (skeleton.joints, opts, tuple(tuple(g) for g in fused_regions or ())))
+    if hit is not None:
+        return hit.fused_regions
+    pdist = part_distances(vertex_bone_distances(v, skeleton, vertex_normals=normals, inward_rays=opts.inward_rays,
+                                                 inward_cosine=opts.inward_cosine, topology=topology))
+    return tuple(_subparts_and_fused_regions(pdist, topology, opts, fused_regions)[3])
+
+
+#: Segmentations of a frame remembered in its topology's cache (:func:`segment_by_skeleton` called
+#: again with the same skeleton, options and fused regions answers from there).
+SEGMENTATION_MEMO = 3
+
+
+def _copy_result(r: SegmentationResult) -> SegmentationResult:
+    return SegmentationResult(r.labels.copy(), r.subpart_labels.copy(), r.fused_regions, r.part_areas.copy(),
+                              r.total_area, r.n_relabelled, r.n_color_changed, r.restored_parts)
+
+
+def _memo_get(topology: MeshTopology, v, normals, key):
+    """A copy of the remembered segmentation of this frame for ``key`` (joints, options, fused regions), or None.
+
+    The frame's first segmentation in the tracker is the one its reference was made with, the
+    sequence's reference is made with the recursion's last one: the same inputs, the same result.
+    """
+    entries = topology.cache.get("segmentations", same=(v, normals))
+    if not entries:
+        return None
+    joints, opts, given = key
+    for j, o, g, result in entries:
+        if o == opts and g == given and j.shape == joints.shape and np.array_equal(j, joints):
+            return _copy_result(result)
+    return None
+
+
+def _memo_put(topology: MeshTopology, v, normals, key, result: SegmentationResult) -> None:
+    entries = topology.cache.get("segmentations", same=(v, normals)) or []
+    joints, opts, given = key
+    entries = [*entries[-(SEGMENTATION_MEMO - 1):], (np.array(joints, copy=True), opts, given, _copy_result(result))] \
+        if SEGMENTATION_MEMO > 1 else [(np.array(joints, copy=True), opts, given, _copy_result(result))]
+    topology.cache.put("segmentations", entries, same=(v, normals))
 
 
 def nearest_bone_labels(vertices, skeleton: Skeleton) -> np.ndarray:
@@ -656,4 +751,4 @@ def part_colors(labels) -> np.ndarray:
 
 __all__ = ["vertex_bone_distances", "part_distances", "keep_largest_patches",
            "relabel_from_neighbours", "fused_subpart_pairs", "restore_lost_parts", "ColorModel", "refine_by_color",
-           "SegmentationOptions", "SegmentationResult", "segment_by_skeleton", "nearest_bone_labels", "part_colors", "SUBPART_NAMES", "SUBPART_IDS", "PART_IDS"]
+           "SegmentationOptions", "SegmentationResult", "segment_by_skeleton", "segment_fused_regions", "nearest_bone_labels", "part_colors", "SUBPART_NAMES", "SUBPART_IDS", "PART_IDS"]

@@ -107,13 +107,19 @@ def _neighbour_max(values: np.ndarray, adjacency, rings: int) -> np.ndarray:
     has = np.diff(indptr) > 0
     starts = indptr[:-1][has]
     out = values.copy()
+    if not len(idx):
+        return out
+    # buffers reused round after round; vertices without neighbours never change
+    gathered = np.empty(len(idx), out.dtype)
+    red = np.empty(len(starts), out.dtype)
     for _ in range(rings):
-        red = np.maximum.reduceat(out[idx], starts) if len(idx) else np.zeros(0)
-        nxt = out.copy()
-        nxt[has] = np.maximum(out[has], red)
-        if np.array_equal(nxt, out):
+        np.take(out, idx, out=gathered)
+        np.maximum.reduceat(gathered, starts, out=red)
+        own = out[has]
+        np.maximum(own, red, out=red)
+        if np.array_equal(red, own):
             break
-        out = nxt
+        out[has] = red
     return out
 
 
@@ -144,9 +150,9 @@ def find_extremities(vertices, skeleton: Skeleton, topology: MeshTopology, *, ra
     h = skeleton.height()
     # the trunk's surface nearest the middle of the spine (not the neck, the thinnest place along it)
     middle = 0.5 * (skeleton["pelvis"] + skeleton["chest"])
-    seeds = np.argsort(np.linalg.norm(v - middle, axis=1), kind="stable")[:n_seeds]
+    seeds = _smallest(np.linalg.norm(v - middle, axis=1), n_seeds)
     graph = _edge_graph(v, topology)
-    dist = dijkstra(graph, directed=False, indices=seeds, min_only=True)
+    dist = dijkstra(graph, directed=True, indices=seeds, min_only=True)
     finite = np.isfinite(dist)
     d = np.where(finite, dist, -1.0)
     mean_edge = float(graph.data.mean()) if graph.nnz else 1.0       # each edge twice: the same mean
@@ -162,7 +168,24 @@ def find_extremities(vertices, skeleton: Skeleton, topology: MeshTopology, *, ra
     return Extremities(tips_arr, d[tips_arr], d)
 
 
+def _smallest(values: np.ndarray, k: int) -> np.ndarray:
+    """``np.argsort(values, kind="stable")[:k]`` without sorting everything (ties in index order, NaN last)."""
+    n = len(values)
+    if k >= n or k <= 0 or not np.isfinite(values).all():
+        return np.argsort(values, kind="stable")[:max(k, 0)]
+    kth = np.partition(values, k - 1)[k - 1]
+    cand = np.flatnonzero(values <= kth)            # ascending indices: a stable sort keeps ties in order
+    return cand[np.argsort(values[cand], kind="stable")][:k]
+
+
 def _edge_graph(v, topology: MeshTopology):
+    """The frame's edge-length graph (kept in the topology's cache).
+
+    It is symmetric, entry for entry (:func:`~meshlab_filters.model.geodesic.edge_length_graph` of the
+    topology's unique edges), so every Dijkstra here runs on it as a directed graph: the same
+    distances, bit for bit, as ``directed=False``, without scipy transposing the graph at every call
+    (a quarter to four fifths of a limited search's time on a 25,000-vertex frame).
+    """
     cached = topology.cache.get("edge_length_graph", same=(v,))
     if cached is not None:
         return cached
@@ -258,7 +281,7 @@ def limb_hypotheses(vertices, skeleton: Skeleton, topology: MeshTopology, *, len
     roots = [int(np.argmin(np.linalg.norm(v - skeleton[LIMB_CHAINS[n][0]], axis=1))) for n in names]
     chain_len = np.array([sum(_chain_lengths(LIMB_CHAINS[n], L)) for n in names])
     # only the limbs' reach matters: a tip farther along the surface than the longest limb allows is no one's
-    root_d = dijkstra(graph, directed=False, indices=roots,
+    root_d = dijkstra(graph, directed=True, indices=roots,
                       limit=(1 + max_cost) * float(chain_len.max()) + path_slack * h)      # (limbs, n)
     g = root_d[:, ext.vertices]
     tips_now = np.array([skeleton[LIMB_CHAINS[n][-1]] for n in names])
@@ -296,7 +319,7 @@ def limb_hypotheses(vertices, skeleton: Skeleton, topology: MeshTopology, *, len
         tip = int(ext.vertices[k])
         chain = LIMB_CHAINS[name]
         seg = _chain_lengths(chain, L)
-        d_tip = dijkstra(graph, directed=False, indices=tip, limit=1.5 * chain_len[r])
+        d_tip = dijkstra(graph, directed=True, indices=tip, limit=1.5 * chain_len[r])
         # the limb: vertices near a shortest path from the tip to the root (not the trunk beyond)
         limb_idx = np.flatnonzero(d_tip + root_d[r] <= root_d[r, tip] + path_slack * h)
         d_limb, v_limb = d_tip[limb_idx], v[limb_idx]
@@ -361,9 +384,9 @@ def limb_band_distances(vertices, skeleton: Skeleton, topology: MeshTopology, *,
     out: dict[str, float] = {}
     for name, hy in hyp.items():
         chain = LIMB_CHAINS[name]
-        d_tip = dijkstra(graph, directed=False, indices=hy.tip_vertex)
+        d_tip = dijkstra(graph, directed=True, indices=hy.tip_vertex)
         for j in chain[1:]:
-            near = np.argsort(np.linalg.norm(v - skeleton[j], axis=1), kind="stable")[:n_nearest]
+            near = _smallest(np.linalg.norm(v - skeleton[j], axis=1), n_nearest)
             dj = d_tip[near]
             dj = dj[np.isfinite(dj)]
             if len(dj):
@@ -455,20 +478,22 @@ def explained_distance(points, skeleton: Skeleton, *, cap: float) -> float:
     How well the skeleton explains a surface: a limb moved off its surface leaves it far from every
     bone. The cap keeps a few far points (phantom volume, a bump) from deciding.
     """
-    from meshlab_filters.model.geometry import point_segment_distance
+    from meshlab_filters.model.geometry import point_segment_distances
 
     a, b, _ = skeleton.bone_segments()
-    d = np.full(len(points), np.inf)
-    for i in range(len(a)):
-        d = np.minimum(d, point_segment_distance(points, a[i], b[i]))
+    if len(a) == 0:
+        d = np.full(len(points), np.inf)
+    else:
+        d = point_segment_distances(points, a, b).min(axis=1)     # the bits of the per-bone np.minimum
     return float(np.minimum(d, cap).mean())
 
 
 def _near_chain(points, skeleton: Skeleton, chain, radius: float) -> np.ndarray:
     """Points within ``radius`` of the bones of a limb chain."""
-    from meshlab_filters.model.geometry import point_segment_distance
+    from meshlab_filters.model.geometry import point_segment_distances
 
-    near = np.zeros(len(points), bool)
-    for a, b in zip(chain[:-1], chain[1:]):
-        near |= point_segment_distance(points, skeleton[a], skeleton[b]) <= radius
-    return near
+    if len(chain) < 2:
+        return np.zeros(len(points), bool)
+    starts = np.array([skeleton[a] for a in chain[:-1]])
+    ends = np.array([skeleton[b] for b in chain[1:]])
+    return (point_segment_distances(points, starts, ends) <= radius).any(axis=1)
