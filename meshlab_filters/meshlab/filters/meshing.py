@@ -1,10 +1,13 @@
-"""MeshSet filters for remeshing: decimation with fast-simplification."""
+"""MeshSet filters for remeshing: decimation with fast-simplification.
+
+The algorithm (and scipy.spatial) is imported when the filter is first applied, so that installing the
+filters when pymeshlab is imported costs no more than declaring them.
+"""
 from __future__ import annotations
 
 import numpy as np
 
 from meshlab_filters.meshlab import adapter
-from meshlab_filters.preprocessing.decimate_with_fast_simplification import decimate_mesh
 from meshlab_filters.model.mesh_data import MeshData
 from meshlab_filters.meshlab.registry import Param, custom_filter
 
@@ -27,6 +30,8 @@ from meshlab_filters.meshlab.registry import Param, custom_filter
     ],
 )
 def _meshing_decimation_fast_simplification(ms, *, target_face_count, target_ratio, aggressiveness, carry_attributes):
+    from meshlab_filters.preprocessing.decimate_with_fast_simplification import decimate_mesh
+
     names = tuple(a.strip() for a in carry_attributes.split(",") if a.strip())
     data = adapter.current_data(ms, attributes=names)
     before = data.n_faces

@@ -1,7 +1,8 @@
 """MeshSet filters for thesis chapter 6: curvature features and normal-weighted ICP.
 
 Thin wrappers: the algorithms are :mod:`meshlab_filters.registration.curvature_features`
-and :mod:`meshlab_filters.registration.icp`.
+and :mod:`meshlab_filters.registration.icp`, imported when a filter is first applied
+(the ICP brings scipy.spatial), so that declaring the filters stays cheap.
 """
 from __future__ import annotations
 
@@ -12,9 +13,7 @@ import numpy as np
 
 from meshlab_filters.meshlab import adapter
 from meshlab_filters.model.body_model import N_PARTS
-from meshlab_filters.registration.curvature_features import compute_curvature_features, compute_vertex_normals, smooth_vertex_normals
 from meshlab_filters.errors import FilterParameterError, InvalidMeshError
-from meshlab_filters.registration.icp import ERRORS, UPDATES, ICPCriteria, apply_transform, register_icp
 from meshlab_filters.meshlab.registry import Param, custom_filter
 
 log = logging.getLogger(__name__)
@@ -23,6 +22,10 @@ log = logging.getLogger(__name__)
 PART_ATTRIBUTE = "part"
 #: Name of the custom attribute the curvature filter writes.
 CURVATURE_ATTRIBUTE = "curvature_feature"
+#: :data:`meshlab_filters.registration.icp.ERRORS` and ``UPDATES``, spelled out here so that declaring the
+#: filter does not import the ICP (tests/meshlab/test_lazy_filters.py checks they are the same)
+ERRORS = ("normal_weighted", "point_to_point", "point_to_plane")
+UPDATES = ("svd", "point_to_plane", "symmetric")
 
 
 def _part_labels(data) -> np.ndarray | None:
@@ -36,6 +39,8 @@ def _part_labels(data) -> np.ndarray | None:
 
 
 def _normals(data) -> np.ndarray:
+    from meshlab_filters.registration.curvature_features import compute_vertex_normals
+
     if data.n_faces:
         return compute_vertex_normals(data.vertices, data.faces)
     n = data.vertex_normals
@@ -61,6 +66,9 @@ def _normals(data) -> np.ndarray:
     ],
 )
 def _curvature_feature_filter(ms, *, percentile, per_part, normal_smoothing):
+    from meshlab_filters.registration.curvature_features import (compute_curvature_features, compute_vertex_normals,
+                                                                  smooth_vertex_normals)
+
     data = adapter.current_data(ms, attributes=(PART_ATTRIBUTE,))
     if data.n_faces == 0:
         raise InvalidMeshError(f"layer {data.name!r}: the curvature feature needs a triangle mesh (1-rings), found no faces")
@@ -111,6 +119,9 @@ def _curvature_feature_filter(ms, *, percentile, per_part, normal_smoothing):
 def _normal_weighted_icp_filter(ms, *, reference_mesh, source_mesh, error, update, feature_percentile, use_selection,
                                 max_iterations, relative_error_change, max_correspondence_distance, normal_scale,
                                 refinement_iterations=0):
+    from meshlab_filters.registration.curvature_features import compute_curvature_features
+    from meshlab_filters.registration.icp import ICPCriteria, apply_transform, register_icp
+
     if reference_mesh == source_mesh:
         raise InvalidMeshError(f"reference_mesh and source_mesh are the same layer ({source_mesh}); expected two layers")
     ref_mesh, src_mesh = ms.mesh(reference_mesh), ms.mesh(source_mesh)

@@ -7,6 +7,9 @@ the joints in contract order), call the array functions of
 and :mod:`meshlab_filters.tracking.track_frame`, and write the results where MeshLab
 users look: vertex quality = part id, vertex colour = part colour, a custom
 per-vertex attribute ``part``, and the realigned skeleton as a new layer.
+
+The algorithms (scipy.sparse, scipy.spatial) are imported when a filter is
+first applied: declaring the filters needs only their options' defaults.
 """
 from __future__ import annotations
 
@@ -16,12 +19,10 @@ from meshlab_filters.meshlab import adapter
 from meshlab_filters.model.body_model import BONE_JOINT_INDICES, JOINT_NAMES, N_JOINTS
 from meshlab_filters.errors import FilterParameterError
 from meshlab_filters.model.mesh_data import MeshData
-from meshlab_filters.skeleton.realign_to_segmentation import realign_skeleton
 from meshlab_filters.meshlab.registry import Param, custom_filter, deprecated_alias
-from meshlab_filters.segmentation.segment_by_skeleton import (SegmentationOptions, mesh_topology, part_colors,
-                                                              segment_by_skeleton)
 from meshlab_filters.model.skeleton import Skeleton, read_skeleton, write_skeleton
-from meshlab_filters.tracking.track_frame import TrackingOptions, track_frame
+from meshlab_filters.segmentation.options import SegmentationOptions
+from meshlab_filters.tracking.options import TrackingOptions
 
 #: The defaults of the filters' parameters are those of the options dataclasses.
 _SEGMENTATION, _TRACKING = SegmentationOptions(), TrackingOptions()
@@ -54,6 +55,8 @@ def _skeleton_from(ms, skeleton_file: str, skeleton_layer: int) -> Skeleton:
 
 
 def _write_labels(ms, labels) -> None:
+    from meshlab_filters.segmentation.segment_by_skeleton import part_colors
+
     labels = np.asarray(labels)
     adapter.write_vertex_results(ms, quality=labels.astype(np.float64), colors=part_colors(labels),
                                  attributes={"part": labels.astype(np.float64)})
@@ -93,6 +96,8 @@ def _labels_of_current(ms, n: int) -> np.ndarray:
     ],
 )
 def _segmentation_filter(ms, *, skeleton_file, skeleton_layer, inward_rays, hierarchy, filtering, intersections):
+    from meshlab_filters.segmentation.segment_by_skeleton import segment_by_skeleton
+
     skel = _skeleton_from(ms, skeleton_file, skeleton_layer)
     data = adapter.current_data(ms)
     res = segment_by_skeleton(data.vertices, data.faces, skel, inward_rays=inward_rays, hierarchy=hierarchy,
@@ -116,6 +121,9 @@ def _segmentation_filter(ms, *, skeleton_file, skeleton_layer, inward_rays, hier
     ],
 )
 def _realign_filter(ms, *, skeleton_file, skeleton_layer, output_file):
+    from meshlab_filters.model.topology import mesh_topology
+    from meshlab_filters.skeleton.realign_to_segmentation import realign_skeleton
+
     skel = _skeleton_from(ms, skeleton_file, skeleton_layer)
     data = adapter.current_data(ms)
     labels = _labels_of_current(ms, data.n_vertices)
@@ -198,6 +206,8 @@ deprecated_alias("compute_skeleton_by_geodesic_bands_in_fused_regions",
 def _recursion_filter(ms, *, skeleton_file, skeleton_layer, max_iterations, tolerance, output_file):
     if max_iterations < 0:
         raise FilterParameterError(f"max_iterations: expected >= 0, got {max_iterations}")
+    from meshlab_filters.tracking.track_frame import track_frame
+
     skel = _skeleton_from(ms, skeleton_file, skeleton_layer)
     data = adapter.current_data(ms)
     res = track_frame(data.vertices, data.faces, skel, max_iterations=max_iterations, tolerance=tolerance)

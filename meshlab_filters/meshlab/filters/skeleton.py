@@ -7,7 +7,8 @@
   such a layer.
 
 Both are thin wrappers: the algorithm is
-:func:`meshlab_filters.skeleton.initialise_from_geodesic_bands.initialise_skeleton`.
+:func:`meshlab_filters.skeleton.initialise_from_geodesic_bands.initialise_skeleton`,
+imported when the filter is first applied.
 """
 from __future__ import annotations
 
@@ -18,7 +19,6 @@ from meshlab_filters.model.body_model import BONES, JOINT_INDEX, JOINT_NAMES, PA
 from meshlab_filters.model.mesh_data import MeshData
 from meshlab_filters.meshlab.registry import Param, custom_filter
 from meshlab_filters.model.skeleton import Skeleton, read_skeleton, write_skeleton, write_skeleton_ply
-from meshlab_filters.skeleton.initialise_from_geodesic_bands import initialise_skeleton
 
 
 def _joint_colors() -> np.ndarray:
@@ -73,6 +73,8 @@ def _joints_dict(skeleton: Skeleton) -> dict:
 )
 def _generate_skeleton_by_geodesic_bands(ms, *, n_bands, prune_fraction, loop_tolerance, add_graph_layer,
                                          save_skeleton, save_skeleton_ply):
+    from meshlab_filters.skeleton.initialise_from_geodesic_bands import initialise_skeleton
+
     data = adapter.current_data(ms)
     res = initialise_skeleton(data.vertices, data.faces, n_bands=n_bands, prune_fraction=prune_fraction,
                               loop_tolerance=loop_tolerance)
