@@ -4,6 +4,13 @@ Everything else in the package works on numpy arrays (:class:`MeshData`); this
 module reads meshes out of a MeshSet, writes results back where MeshLab users
 look for them (vertex quality, colour, selection, named custom attributes, new
 layers, layer transforms), and loads and saves mesh files atomically.
+
+Mesh files in the layouts :mod:`meshlab_filters.io.read_mesh` and
+:mod:`meshlab_filters.io.write_mesh` handle (PLY, OBJ, OFF of triangles) are
+read and written with numpy where the caller does not need a MeshSet
+(``load_frame(..., meshset=False)``, ``load_mesh(..., normals=False)``,
+:func:`save_mesh`), giving the same arrays and bytes as pymeshlab; pymeshlab
+reads and writes everything else, and is then imported.
 """
 from __future__ import annotations
 
@@ -353,16 +360,64 @@ def set_layer_transform(ms: "pymeshlab.MeshSet", mesh_id: int, matrix) -> None:
 
 # --------------------------------------------------------------------------
 # files
-def load_mesh(path, *, attributes=()) -> MeshData:
-    """Load a mesh file with pymeshlab into :class:`MeshData`.
+def load_mesh(path, *, attributes=(), normals: bool = True) -> MeshData:
+    """Load a mesh file into :class:`MeshData`.
+
+    Parameters
+    ----------
+    path : path-like
+    attributes : iterable of str
+        Custom per-vertex attributes to read (pymeshlab).
+    normals : bool
+        With False the vertex normals are not needed: a file of a layout
+        :mod:`meshlab_filters.io.read_mesh` reads (with finite coordinates) is
+        read with numpy, giving the same vertices, faces, colours and quality as
+        pymeshlab, and normals only if the file has them. With True (default)
+        pymeshlab reads the file and computes normals when it has none.
 
     Raises
     ------
     InvalidMeshError
         Missing or unreadable file, or not a mesh.
     """
+    if not normals and not attributes:
+        _check_mesh_file(path)
+        arrays = read_mesh_arrays(path)
+        if arrays is not None and np.isfinite(arrays.vertices).all():
+            return arrays_to_data(arrays, Path(path).name)
     ms = load_meshset(path)
     return mesh_to_data(ms.current_mesh(), attributes=attributes, name=Path(path).name)
+
+
+def arrays_to_data(arrays, name: str | None) -> MeshData:
+    """:class:`MeshData` of :class:`~meshlab_filters.io.read_mesh.MeshArrays` (finite coordinates), as
+    :func:`current_data` gives it for the same file loaded by pymeshlab (normals only if the file has them)."""
+    return MeshData(arrays.vertices, arrays.faces, arrays.vertex_normals, arrays.vertex_colors, arrays.vertex_quality,
+                    name=name)
+
+
+def read_mesh_arrays(path):
+    """:func:`meshlab_filters.io.read_mesh.read_mesh_arrays` (imported here on first use)."""
+    from meshlab_filters.io.read_mesh import read_mesh_arrays as read
+
+    return read(path)
+
+
+def _check_mesh_file(path) -> Path:
+    """The absolute path of a mesh file that exists, is a non-empty readable regular file; else InvalidMeshError."""
+    path = Path(path)
+    full = path.absolute()
+    if not full.exists():
+        raise InvalidMeshError(f"{path}: no such file (expected a mesh file)")
+    if full.is_dir():
+        raise InvalidMeshError(f"{path}: a folder, expected a mesh file")
+    if not full.is_file():
+        raise InvalidMeshError(f"{path}: not a regular file, expected a mesh file")
+    if full.stat().st_size == 0:
+        raise InvalidMeshError(f"{path}: empty file, expected a mesh")
+    if not os.access(full, os.R_OK):
+        raise InvalidMeshError(f"{path}: permission denied, the mesh file is not readable")
+    return full
 
 
 def load_meshset(path) -> "pymeshlab.MeshSet":
@@ -380,17 +435,7 @@ def load_meshset(path) -> "pymeshlab.MeshSet":
         cannot read (with pymeshlab's reason).
     """
     path = Path(path)
-    full = path.absolute()
-    if not full.exists():
-        raise InvalidMeshError(f"{path}: no such file (expected a mesh file)")
-    if full.is_dir():
-        raise InvalidMeshError(f"{path}: a folder, expected a mesh file")
-    if not full.is_file():
-        raise InvalidMeshError(f"{path}: not a regular file, expected a mesh file")
-    if full.stat().st_size == 0:
-        raise InvalidMeshError(f"{path}: empty file, expected a mesh")
-    if not os.access(full, os.R_OK):
-        raise InvalidMeshError(f"{path}: permission denied, the mesh file is not readable")
+    full = _check_mesh_file(path)
     ms = pymeshlab.MeshSet()
     try:
         with kept_working_directory():
@@ -453,8 +498,16 @@ def save_current_mesh_atomic(ms: "pymeshlab.MeshSet", path, **kwargs) -> None:
 def save_mesh(path, data: MeshData, *, binary: bool = True) -> None:
     """Save :class:`MeshData` to ``path`` (format by extension), atomically.
 
-    Vertex colours and quality are saved when present (PLY keeps both).
+    Vertex colours and quality are saved when present (PLY keeps both;
+    normals are not saved). A binary PLY without custom attributes is written
+    with numpy, byte for byte as pymeshlab writes it
+    (:mod:`meshlab_filters.io.write_mesh`); anything else with pymeshlab.
     """
+    from meshlab_filters.io import write_mesh
+
+    if write_mesh.can_write(path, data, binary=binary):
+        write_mesh.write_ply(path, data)
+        return
     ms = pymeshlab.MeshSet()
     ms.add_mesh(data_to_mesh(data), Path(path).stem)
     kw = {}
@@ -474,10 +527,17 @@ def load_raw_arrays(path) -> tuple:
     return load_frame(path)[1:]
 
 
-def load_frame(path) -> tuple:
-    """Read a mesh file once: ``(meshset, vertices, faces, vertex_colors or None)``.
+def load_frame(path, *, meshset: bool = True) -> tuple:
+    """Read a mesh file once: ``(source, vertices, faces, vertex_colors or None)``.
 
-    ``meshset`` is what :func:`load_meshset` gives; the arrays are those of
+    With ``meshset`` (default) ``source`` is what :func:`load_meshset` gives.
+    With ``meshset=False`` (the caller needs no MeshSet: ``track`` without a
+    preset) a file of a layout :mod:`meshlab_filters.io.read_mesh` reads is read
+    with numpy and ``source`` is its
+    :class:`~meshlab_filters.io.read_mesh.MeshArrays` (same arrays as pymeshlab
+    gives, pymeshlab not imported); any other file is loaded with pymeshlab and
+    ``source`` is a MeshSet. :func:`frame_data` gives the working mesh of
+    either. The arrays are those of
     :func:`load_raw_arrays` (unvalidated, NaN kept, file vertex order), taken
     from that same load, so a caller that needs both reads the file once. For a
     PLY file only its header is read again (a few hundred bytes), to see
@@ -489,6 +549,11 @@ def load_frame(path) -> tuple:
     InvalidMeshError
         Missing, empty or unreadable file.
     """
+    if not meshset:
+        _check_mesh_file(path)
+        arrays = read_mesh_arrays(path)
+        if arrays is not None:
+            return arrays, arrays.vertices, arrays.faces, arrays.vertex_colors
     ms = load_meshset(path)
     m = ms.current_mesh()
     v = m.vertex_matrix()
@@ -509,6 +574,21 @@ def load_frame(path) -> tuple:
                     c = full
                 v = file_v
     return ms, v, f, c
+
+
+def frame_data(source, name: str | None = None) -> MeshData:
+    """The working mesh of a :func:`load_frame` ``source``: :func:`current_data` of a MeshSet, or the
+    :class:`MeshData` of numpy-read arrays (finite coordinates; normals only when the file has them)."""
+    if hasattr(source, "current_mesh"):
+        return current_data(source)
+    return arrays_to_data(source, name)
+
+
+def frame_meshset(source, path) -> "pymeshlab.MeshSet":
+    """A MeshSet of a :func:`load_frame` ``source``: the MeshSet itself, or ``path`` loaded by pymeshlab."""
+    if hasattr(source, "current_mesh"):
+        return source
+    return load_meshset(path)
 
 
 def _ply_vertex_count(path):
