@@ -149,7 +149,8 @@ def track_folder(frames_dir, out_dir, *, skeleton=None, preset=None, options: Tr
     from meshlab_filters.tracking.track_frame import SequenceTracker
 
     tracker = SequenceTracker(options=opts)
-    reader = _FrameReader()
+    # without a preset no frame needs a MeshSet: frames are read with numpy where they can be
+    reader = _FrameReader(meshset=parsed is not None)
 
     with RunFolder(out_dir, input_dir=frames_dir, command="track", parameters=params) as output:
         output.make_frame_dirs()
@@ -212,7 +213,7 @@ def _follow(folder: Path, output: RunFolder, run: "_TrackingRun", *, idle, settl
     last_key = None                        # natural key of the last frame handled
     warned: set[Path] = set()
     last_activity = time.monotonic()
-    _warm_up(automatic_start=run.init is None)
+    _warm_up(automatic_start=run.init is None, meshset=run.preset is not None)
     if run.pool is not None:
         log.info("track --follow: frames are read here as they arrive, so --workers reads none ahead")
     log.info("track --follow: watching %s (stop with Ctrl-C%s)", folder,
@@ -306,12 +307,16 @@ def _follow(folder: Path, output: RunFolder, run: "_TrackingRun", *, idle, settl
     return summary
 
 
-def _warm_up(*, automatic_start: bool) -> None:
-    """Import what reading and tracking the first frame needs (pymeshlab and its custom filters, the
-    segmentation, the automatic initialisation) before the first frame arrives, so that a followed
-    capture does not pay them on its first frame."""
+def _warm_up(*, automatic_start: bool, meshset: bool = True) -> None:
+    """Import what reading and tracking the first frame needs (the mesh reader and writer, pymeshlab and
+    its custom filters when a preset needs a MeshSet, the segmentation, the automatic initialisation)
+    before the first frame arrives, so that a followed capture does not pay them on its first frame."""
     t0 = time.perf_counter()
-    adapter.pymeshlab.MeshSet  # noqa: B018 (the import is the point)
+    import meshlab_filters.io.read_mesh  # noqa: F401
+    import meshlab_filters.io.write_mesh  # noqa: F401
+
+    if meshset:
+        adapter.pymeshlab.MeshSet  # noqa: B018 (the import is the point)
     import meshlab_filters.segmentation.segment_by_skeleton  # noqa: F401
 
     if automatic_start:
@@ -363,8 +368,10 @@ class _FrameReader:
     too (the same error is raised again) unless it was a :meth:`try_read`.
     """
 
-    def __init__(self):
+    def __init__(self, *, meshset: bool = True):
         self._kept: dict[Path, object] = {}
+        #: whether reads give a MeshSet (``adapter.load_frame(..., meshset=...)``)
+        self.meshset = meshset
 
     def __contains__(self, frame) -> bool:
         return Path(frame) in self._kept
@@ -374,7 +381,7 @@ class _FrameReader:
         key = Path(frame)
         if key not in self._kept:
             try:
-                self._kept[key] = adapter.load_frame(frame)
+                self._kept[key] = adapter.load_frame(frame, meshset=self.meshset)
             except Exception as exc:
                 self._kept[key] = exc
         got = self._kept[key]
@@ -388,7 +395,7 @@ class _FrameReader:
         if key in self._kept and not isinstance(self._kept[key], Exception):
             return True
         try:
-            self._kept[key] = adapter.load_frame(frame)
+            self._kept[key] = adapter.load_frame(frame, meshset=self.meshset)
         except Exception as exc:
             self._kept.pop(key, None)
             log.debug("%s does not parse yet: %s", key.name, exc)
@@ -481,11 +488,12 @@ class _TrackingRun:
             if self._is_done(stem):
                 sk = read_skeleton(output.skeleton_path(stem))
                 if tracker.reference is None:
-                    m = adapter.load_mesh(output.mesh_path(stem))
+                    m = adapter.load_mesh(output.mesh_path(stem), normals=False)
                     tracker.set_reference(m.vertices, m.faces, sk)
                 if tracker.color_model is not None:
-                    loaded = self.reader.take(self.frames[k]) or adapter.load_frame(self.frames[k])
-                    frame_data = adapter.current_data(loaded[0])
+                    loaded = (self.reader.take(self.frames[k])
+                              or adapter.load_frame(self.frames[k], meshset=self.reader.meshset))
+                    frame_data = adapter.frame_data(loaded[0], self.frames[k].name)
                     if frame_data.vertex_colors is not None:
                         tracker.color_model.update(frame_data.vertex_colors, np.load(output.labels_path(stem)))
                 else:
@@ -617,7 +625,7 @@ class _TrackingRun:
                                    vertex_quality=seg.labels.astype(np.float64)))
         if first:
             # rebuild the reference from the files just written, exactly as a resumed run will
-            m = adapter.load_mesh(output.mesh_path(stem))
+            m = adapter.load_mesh(output.mesh_path(stem), normals=False)
             tracker.set_reference(m.vertices, m.faces, read_skeleton(output.skeleton_path(stem)))
         t4 = time.perf_counter()
         return {**check.as_dict(), "input_vertices": int(len(input_vertices)), "vertices": int(len(data.vertices)),
@@ -645,7 +653,9 @@ def prepare_frame(frame, preset, reference_diagonal, *, loaded=None):
     reference_diagonal : float or None
         The sequence's unit (:func:`~meshlab_filters.preprocessing.check_frame.check_frame`).
     loaded : tuple, optional
-        ``adapter.load_frame(frame)`` when the file was read already (it is not read again).
+        ``adapter.load_frame(frame, ...)`` when the file was read already (it is not read again).
+        Without a preset the file is read with numpy where it can be (no MeshSet, pymeshlab not
+        imported); a repaired frame and a preset still go through a MeshSet.
 
     Returns
     -------
@@ -658,16 +668,16 @@ def prepare_frame(frame, preset, reference_diagonal, *, loaded=None):
         Seconds for loading + checking, and for the preset.
     """
     t0 = time.perf_counter()
-    ms, raw_v, raw_f, raw_c = adapter.load_frame(frame) if loaded is None else loaded
+    source, raw_v, raw_f, raw_c = adapter.load_frame(frame, meshset=preset is not None) if loaded is None else loaded
     check = check_frame(raw_v, raw_f, vertex_colors=raw_c, name=Path(frame).name, reference_diagonal=reference_diagonal)
-    if check.repairs:
-        ms = _meshset_from_data(check.data)
+    ms = _meshset_from_data(check.data) if check.repairs else None
     t1 = time.perf_counter()
     if preset is not None:
         from meshlab_filters.meshlab.mlx import run_preset
 
+        ms = ms if ms is not None else adapter.frame_meshset(source, frame)
         run_preset(ms, preset)
-    data = adapter.current_data(ms)
+    data = adapter.frame_data(ms if ms is not None else source, Path(frame).name)
     return raw_v, check, data, (t1 - t0, time.perf_counter() - t1)
 
 
