@@ -655,7 +655,7 @@ def prepare_frame(frame, preset, reference_diagonal, *, loaded=None):
     loaded : tuple, optional
         ``adapter.load_frame(frame, ...)`` when the file was read already (it is not read again).
         Without a preset the file is read with numpy where it can be (no MeshSet, pymeshlab not
-        imported); a repaired frame and a preset still go through a MeshSet.
+        imported), a repaired frame too (:func:`_working_data`); a preset goes through a MeshSet.
 
     Returns
     -------
@@ -670,14 +670,24 @@ def prepare_frame(frame, preset, reference_diagonal, *, loaded=None):
     t0 = time.perf_counter()
     source, raw_v, raw_f, raw_c = adapter.load_frame(frame, meshset=preset is not None) if loaded is None else loaded
     check = check_frame(raw_v, raw_f, vertex_colors=raw_c, name=Path(frame).name, reference_diagonal=reference_diagonal)
-    ms = _meshset_from_data(check.data) if check.repairs else None
+    ms = None
+    if check.repairs:
+        if preset is None and not hasattr(source, "current_mesh"):
+            source = _working_data(check.data)  # read with numpy: no MeshSet needed
+        else:
+            ms = _meshset_from_data(check.data)
     t1 = time.perf_counter()
     if preset is not None:
         from meshlab_filters.meshlab.mlx import run_preset
 
         ms = ms if ms is not None else adapter.frame_meshset(source, frame)
         run_preset(ms, preset)
-    data = adapter.frame_data(ms if ms is not None else source, Path(frame).name)
+    if ms is not None:
+        data = adapter.current_data(ms)
+    elif isinstance(source, MeshData):
+        data = source
+    else:
+        data = adapter.frame_data(source, Path(frame).name)
     return raw_v, check, data, (t1 - t0, time.perf_counter() - t1)
 
 
@@ -698,6 +708,20 @@ def _reference_diagonal(frames, reader: _FrameReader | None = None, k: int = 5):
         if len(v) > 2:
             diags.append(float(np.linalg.norm(np.ptp(v, axis=0))))
     return float(np.median(diags)) if diags else None
+
+
+def _working_data(data) -> MeshData:
+    """What ``adapter.current_data(_meshset_from_data(data))`` gives, without pymeshlab: the same vertices
+    and faces, colours as pymeshlab stores them (bytes ``floor(255 c)``, read back as ``k / 255``; the
+    colours of a frame are its file's ``k / 255``, which this keeps; white when none), quality (zero when
+    none), the same name; no normals (the tracker does not take them). ``tests/io/test_numpy_mesh_io.py``
+    compares the two."""
+    # a pymeshlab Mesh built from arrays has vertex colours (white unless given) and quality (zero)
+    colors = np.ones((len(data.vertices), 4))
+    if data.vertex_colors is not None:
+        colors = np.floor(np.clip(data.vertex_colors, 0.0, 1.0) * 255.0) / 255.0
+    quality = data.vertex_quality if data.vertex_quality is not None else np.zeros(len(data.vertices))
+    return MeshData(data.vertices, data.faces, vertex_colors=colors, vertex_quality=quality, name=data.name or "frame")
 
 
 def _meshset_from_data(data):

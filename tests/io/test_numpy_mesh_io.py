@@ -277,3 +277,46 @@ def test_track_without_a_preset_never_imports_pymeshlab(sequence, tmp_path):
     labels = np.load(tmp_path / "out" / "labels" / "frame_0001.npy")
     np.testing.assert_array_equal(m.vertex_quality, labels)
     assert len(np.unique(labels)) >= 10
+
+
+def test_a_repaired_frame_gives_the_tracker_the_working_mesh_pymeshlab_gave(frame, tmp_path):
+    """NaN vertices, an unused vertex, duplicate faces, inside-out faces: ``prepare_frame`` without a preset
+    gives the same working mesh from the numpy read as from pymeshlab's MeshSet (as before this change)."""
+    from meshlab_filters.pipeline.track_folder import prepare_frame
+
+    data = adapter.load_mesh(frame)
+    v = np.vstack([data.vertices, [[0.0, 0.0, 0.0]]])        # an unused vertex
+    v[[5, 17]] = np.nan
+    f = np.vstack([data.faces, data.faces[:30]])[:, [0, 2, 1]]  # duplicates, inside out
+    c = np.vstack([data.vertex_colors, [[1.0, 0.0, 0.0, 1.0]]])
+    p = tmp_path / "broken.ply"
+    p.write_bytes(ply_bytes(v, f, vertex_colors=c))
+    numpy_read = adapter.load_frame(p, meshset=False)
+    assert not hasattr(numpy_read[0], "current_mesh")
+    raw_a, check_a, a, _ = prepare_frame(p, None, None, loaded=numpy_read)
+    raw_b, check_b, b, _ = prepare_frame(p, None, None, loaded=adapter.load_frame(p))
+    assert check_a.repairs == check_b.repairs and len(check_a.repairs) >= 3
+    np.testing.assert_array_equal(raw_a, raw_b)
+    for k in ("vertices", "faces", "vertex_colors", "vertex_quality"):
+        x, y = getattr(a, k), getattr(b, k)
+        assert (x is None) == (y is None), k
+        if x is not None:
+            assert x.dtype == y.dtype, k
+            np.testing.assert_array_equal(x, y, err_msg=k)
+    assert a.name == b.name
+
+
+def test_a_repaired_frame_without_colours_likewise(frame, tmp_path):
+    from meshlab_filters.pipeline.track_folder import prepare_frame
+
+    data = adapter.load_mesh(frame)
+    p = tmp_path / "plain_duplicates.ply"
+    p.write_bytes(ply_bytes(data.vertices, np.vstack([data.faces, data.faces[:5]])))
+    _, check, a, _ = prepare_frame(p, None, None, loaded=adapter.load_frame(p, meshset=False))
+    _, _, b, _ = prepare_frame(p, None, None, loaded=adapter.load_frame(p))
+    assert check.repairs
+    for k in ("vertices", "faces", "vertex_colors", "vertex_quality"):
+        x, y = getattr(a, k), getattr(b, k)
+        assert (x is None) == (y is None), k
+        if x is not None:
+            np.testing.assert_array_equal(x, y, err_msg=k)
