@@ -9,13 +9,16 @@ side on the same, equally loaded machine (a module that the past tree does not h
 name is imported under its present one).
 
 The start-up rows time what ``track`` imports up to four moments: ``track --help`` printed; the
-command ready to read frame 1 (the CLI and ``pipeline.track_folder``); frame 1 readable (pymeshlab,
-which installs the custom filters when it is imported); frame 1 trackable (the tracker). Each row also
+command ready to read frame 1 (the CLI and ``pipeline.track_folder``); frame 1 read as ``track`` reads
+it (a tiny PLY through ``adapter.load_frame``: numpy where the tree has the numpy reader, pymeshlab
+before); frame 1 trackable (the tracker). A fifth row is a pymeshlab user's import, with the custom
+filters installed by the import hook (compare with the baseline ``import pymeshlab``). Each row also
 gives the wall time of the whole interpreter run (without ``-X importtime``), and whether pymeshlab and
 scipy.spatial were loaded.
 
     python benchmarks/bench_import_time.py --ref 0cd2e13 --repeat 7
     python benchmarks/bench_import_time.py --ref b2e0657 --repeat 7 --startup-only
+    python benchmarks/bench_import_time.py --ref 168e009 --repeat 7 --startup-only
 """
 from __future__ import annotations
 
@@ -42,6 +45,15 @@ IMPORTS = (
 BASELINES = ("numpy", "scipy.spatial", "pymeshlab")
 
 _CLI = "import meshlab_filters.cli.main, meshlab_filters.cli.track, meshlab_filters.pipeline.track_folder"
+#: Frame 1 read as ``track`` reads it (without a preset): ``load_frame(..., meshset=False)`` where the tree has
+#: it (numpy reader, pymeshlab only as the fallback), ``load_frame`` (pymeshlab) in trees before; the frame is a
+#: tiny PLY written by the probe, so the row is the imports, not the read.
+_READ = ("\nimport os, tempfile\nfrom meshlab_filters.meshlab import adapter\n"
+         "_p = os.path.join(tempfile.mkdtemp(), 'f1.ply')\n"
+         "open(_p, 'wb').write(b'ply\\nformat ascii 1.0\\nelement vertex 3\\nproperty double x\\nproperty double y\\n"
+         "property double z\\nelement face 1\\nproperty list uchar int vertex_indices\\nend_header\\n"
+         "0 0 0\\n1 0 0\\n0 1 0\\n3 0 1 2\\n')\n"
+         "try:\n    adapter.load_frame(_p, meshset=False)\nexcept TypeError:\n    adapter.load_frame(_p)")
 #: (label, code) of the start-up of ``track`` (issue 15): what is imported up to each moment
 STARTUP = (
     ("`meshlab-filters track --help`",
@@ -49,8 +61,9 @@ STARTUP = (
      "with contextlib.redirect_stdout(io.StringIO()):\n    try:\n        main(['track', '--help'])\n"
      "    except SystemExit:\n        pass"),
     ("`track`, ready to read frame 1", _CLI),
-    ("`track`, frame 1 readable (+ pymeshlab, custom filters)", _CLI + "\nimport pymeshlab"),
-    ("`track`, frame 1 trackable (+ the tracker)", _CLI + "\nimport pymeshlab\nimport meshlab_filters.tracking.track_frame"),
+    ("`track`, frame 1 read (as `track` reads it)", _CLI + _READ),
+    ("`track`, frame 1 trackable (+ the tracker)", _CLI + _READ + "\nimport meshlab_filters.tracking.track_frame"),
+    ("`import meshlab_filters, pymeshlab` (custom filters installed)", "import meshlab_filters, pymeshlab"),
 )
 
 

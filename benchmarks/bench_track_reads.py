@@ -6,6 +6,9 @@ taken. The baseline, measured in the same run, is pymeshlab loading and saving e
 issue's yardstick): the figure to read is the ratio of ``track``'s time per frame to it.
 
     python benchmarks/bench_track_reads.py --data DIR --ref b2e0657 [--repeat 2]
+
+A load is a read of the file's bytes by pymeshlab (``adapter.load_meshset``) or by the numpy reader
+(``adapter.read_mesh_arrays``, where the tree has it).
 """
 from __future__ import annotations
 
@@ -27,17 +30,22 @@ t0 = time.perf_counter()
 from meshlab_filters.meshlab import adapter
 from meshlab_filters.pipeline.track_folder import track_folder
 seq = Path(sys.argv[1])
-counts, real = collections.Counter(), adapter.load_meshset
-def load(p):
-    counts[Path(p).resolve()] += 1
-    return real(p)
-adapter.load_meshset = load
+counts = collections.Counter()
+def counted(real):
+    def read(p, *a, **k):
+        counts[Path(p).resolve()] += 1
+        return real(p, *a, **k)
+    return read
+# the two ways the adapter reads a file: pymeshlab (load_meshset) and, where the tree has it, numpy
+adapter.load_meshset = counted(adapter.load_meshset)
+if hasattr(adapter, "read_mesh_arrays"):
+    adapter.read_mesh_arrays = counted(adapter.read_mesh_arrays)
 frames = [f.resolve() for f in (seq / "frames").glob("*.ply")]
 with tempfile.TemporaryDirectory() as t:
     s = track_folder(seq / "frames", Path(t) / "out", skeleton=seq / "gt" / "skeletons" / "frame_0001.json",
                      progress=False)
 print(json.dumps({"seconds": time.perf_counter() - t0, "frames": len(frames), "done": len(s.done),
-                  "input_loads": sum(counts[f] for f in frames)}))
+                  "input_loads": sum(counts[f] for f in frames), "pymeshlab": "pymeshlab" in sys.modules}))
 '''
 
 _BASELINE = r'''
@@ -82,12 +90,14 @@ def main(argv=None) -> int:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(wt)], check=True)
     b = statistics.median(base)
     print(f"{args.data}: pymeshlab load + save {b * 1000:.1f} ms per frame (median of {len(base)})")
-    print("| tree | input loads per frame | track per frame, start-up included | ÷ load + save |\n|---|---|---|---|")
+    print("| tree | input loads per frame | pymeshlab imported | track per frame, start-up included | ÷ load + save |\n"
+          "|---|---|---|---|---|")
     for name, label in (("ref", args.ref), ("now", "this tree")):
         r = runs[name]
         n = r[0]["frames"]
         sec = statistics.median(x["seconds"] for x in r) / n
-        print(f"| {label} | {r[0]['input_loads'] / n:.2f} | {sec:.3f} s | {sec / b:.1f}× |")
+        pm = "yes" if r[0].get("pymeshlab", True) else "no"
+        print(f"| {label} | {r[0]['input_loads'] / n:.2f} | {pm} | {sec:.3f} s | {sec / b:.1f}× |")
     return 0
 
 
