@@ -10,7 +10,10 @@
 - :mod:`~.export_labelled`: each input mesh with its labels, in its own format
   (the function is ``export_labelled.export_labelled``; the name here is the module);
 - :mod:`~.write_report`: the HTML report (``write_report.write_report``, likewise);
-- :mod:`~.render_previews`: preview pictures (numpy renderer).
+- :mod:`~.render_previews`: preview pictures (numpy renderer);
+- :mod:`~.read_mesh` and :mod:`~.write_mesh`: PLY/OBJ/OFF read and binary PLY
+  written with numpy, giving pymeshlab's arrays and bytes (the adapter uses
+  them where no MeshSet is needed, and pymeshlab for everything else).
 
 Files and arrays: the array folders of the package, and mesh files through
 :mod:`meshlab_filters.meshlab.adapter`, whose pymeshlab is imported on first
@@ -32,4 +35,6 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     "write_report": "write_report",
     "ReportError": "write_report",
     **dict.fromkeys(["render_preview", "write_run_previews"], "render_previews"),
+    **dict.fromkeys(["read_mesh_arrays", "MeshArrays"], "read_mesh"),
+    **dict.fromkeys(["write_ply", "ply_bytes"], "write_mesh"),
 })

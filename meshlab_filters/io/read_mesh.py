@@ -43,6 +43,8 @@ from meshlab_filters.errors import InvalidMeshError
 
 log = logging.getLogger(__name__)
 
+__all__ = ["MeshArrays", "READ_EXTENSIONS", "read_mesh_arrays"]
+
 #: extensions :func:`read_mesh_arrays` tries (anything else: None, read with pymeshlab)
 READ_EXTENSIONS = (".ply", ".obj", ".off")
 

@@ -24,6 +24,8 @@ import numpy as np
 
 from meshlab_filters.io.atomic import atomic_path
 
+__all__ = ["can_write", "ply_bytes", "write_ply"]
+
 
 def can_write(path, data, *, binary: bool = True) -> bool:
     """Whether :func:`write_ply` writes ``data`` (a :class:`~meshlab_filters.model.mesh_data.MeshData`)
