@@ -24,19 +24,26 @@ def plain_track(small_capture, tmp_path_factory):
 
 @pytest.fixture
 def reads(monkeypatch):
-    """Count the loads of every file through the adapter's loader, and re-reads of PLY vertex blocks."""
+    """Count the loads of every file through the adapter's loaders (pymeshlab's and the numpy reader), and
+    re-reads of PLY vertex blocks."""
     loads, blocks = Counter(), Counter()
     real_load, real_block = adapter.load_meshset, adapter._ply_vertex_positions
+    real_numpy = adapter.read_mesh_arrays
 
     def load(path):
         loads[Path(path).resolve()] += 1
         return real_load(path)
+
+    def numpy_load(path):
+        loads[Path(path).resolve()] += 1
+        return real_numpy(path)
 
     def block(path):
         blocks[Path(path).resolve()] += 1
         return real_block(path)
 
     monkeypatch.setattr(adapter, "load_meshset", load)
+    monkeypatch.setattr(adapter, "read_mesh_arrays", numpy_load)
     monkeypatch.setattr(adapter, "_ply_vertex_positions", block)
     return loads, blocks
 

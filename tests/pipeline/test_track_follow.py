@@ -66,21 +66,23 @@ def test_follow_tracks_every_frame_once_complete_and_matches_a_plain_track(small
     watched, out = tmp_path / "watched", tmp_path / "out"
     watched.mkdir()
     attempts = []                     # (file name, its size when read, whether it parsed)
-    real = adapter.load_meshset
+    def spying(real):
+        def spy(path):
+            if Path(path).parent != watched:          # frame 1's written mesh, read back as the reference
+                return real(path)
+            name, size = Path(path).name, Path(path).stat().st_size
+            try:
+                ms = real(path)
+            except Exception:
+                attempts.append((name, size, False))
+                raise
+            attempts.append((name, size, True))
+            return ms
+        return spy
 
-    def spy(path):
-        if Path(path).parent != watched:          # frame 1's written mesh, read back as the reference
-            return real(path)
-        name, size = Path(path).name, Path(path).stat().st_size
-        try:
-            ms = real(path)
-        except Exception:
-            attempts.append((name, size, False))
-            raise
-        attempts.append((name, size, True))
-        return ms
-
-    monkeypatch.setattr(adapter, "load_meshset", spy)
+    # both ways the adapter reads a file: pymeshlab's loader and the numpy reader
+    monkeypatch.setattr(adapter, "load_meshset", spying(adapter.load_meshset))
+    monkeypatch.setattr(adapter, "read_mesh_arrays", spying(adapter.read_mesh_arrays))
     # frame 1 stalls half-copied for 0.6 s (> settle): its size looks stable, it must not parse, it is retried
     writer = threading.Thread(target=_write_frames, args=(frames, watched),
                               kwargs={"long_pause": {"frame_0001.ply": 0.6}, "via_part": {"frame_0003.ply"}})
