@@ -493,9 +493,11 @@ class _TrackingRun:
                 if tracker.color_model is not None:
                     loaded = (self.reader.take(self.frames[k])
                               or adapter.load_frame(self.frames[k], meshset=self.reader.meshset))
-                    frame_data = adapter.frame_data(loaded[0], self.frames[k].name)
-                    if frame_data.vertex_colors is not None:
-                        tracker.color_model.update(frame_data.vertex_colors, np.load(output.labels_path(stem)))
+                    # the input file's colours, in its vertex order as the labels (what the MeshSet gave
+                    # for a file without NaN vertices)
+                    colors = loaded[3]
+                    if colors is not None:
+                        tracker.color_model.update(colors, np.load(output.labels_path(stem)))
                 else:
                     self.reader.discard(self.frames[k])
                 self.known[k] = sk

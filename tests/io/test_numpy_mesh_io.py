@@ -320,3 +320,34 @@ def test_a_repaired_frame_without_colours_likewise(frame, tmp_path):
         assert (x is None) == (y is None), k
         if x is not None:
             np.testing.assert_array_equal(x, y, err_msg=k)
+
+
+def test_a_resumed_colour_run_gives_what_it_gave_with_pymeshlab_reads(sequence, tmp_path, monkeypatch):
+    """With the colour model on, a resumed run feeds it frame 1's colours read back from the input file:
+    read with numpy, the outputs are those of the same resumed run with every file read by pymeshlab.
+    (A resumed colour run differs from a straight one, at 168e009 too: that is the tracker's.)"""
+    import shutil
+
+    from meshlab_filters.pipeline.track_folder import track_folder
+    from meshlab_filters.tracking.options import TrackingOptions
+
+    skeleton = sequence / "gt" / "skeletons" / "frame_0001.json"
+    frames = sorted((sequence / "frames").glob("*.ply"))
+    opts = TrackingOptions(color=True)
+
+    def resumed(name):
+        part = tmp_path / f"{name}_frames"
+        part.mkdir()
+        shutil.copy(frames[0], part / frames[0].name)
+        track_folder(part, tmp_path / name, skeleton=skeleton, options=opts, progress=False)
+        shutil.copy(frames[1], part / frames[1].name)
+        summary = track_folder(part, tmp_path / name, skeleton=skeleton, options=opts, progress=False)
+        assert summary.done == [frames[1].stem]
+        return tmp_path / name
+
+    numpy_run = resumed("numpy")
+    monkeypatch.setattr(adapter, "read_mesh_arrays", lambda path: None)  # every file to pymeshlab
+    pymeshlab_run = resumed("pymeshlab")
+    for sub in ("labels", "skeletons", "meshes"):
+        for f in sorted((pymeshlab_run / sub).iterdir()):
+            assert f.read_bytes() == (numpy_run / sub / f.name).read_bytes(), f"{sub}/{f.name}"
