@@ -36,7 +36,8 @@ from meshlab_filters.tracking.find_limbs_from_extremities import LIMB_CHAINS, ex
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TIP_JOINTS", "limb_outside_depth", "keep_limbs_inside", "pull_tips_inside", "turned_with_trunk"]
+__all__ = ["TIP_JOINTS", "limb_outside_depth", "keep_limbs_inside", "pull_tips_inside", "turned_with_trunk",
+           "segment_crossings"]
 
 #: The tip joint of each chain and the joint its bone starts at.
 TIP_JOINTS: dict[str, str] = {"head_top": "neck", "l_hand_tip": "l_wrist", "r_hand_tip": "r_wrist",
@@ -246,8 +247,68 @@ def _near_points(points, chain_points, radius: float) -> np.ndarray:
     return near
 
 
-def pull_tips_inside(vertices, faces, skeleton: Skeleton, topology: MeshTopology, *, steps: int = 8) -> tuple[Skeleton, tuple[str, ...]]:
+def segment_crossings(start, end, vertices, faces) -> np.ndarray:
+    """Where the segment ``start -> end`` crosses the mesh's triangles, as sorted fractions of its length.
+
+    Moller-Trumbore on the triangles whose bounding boxes meet the segment's.
+
+    Parameters
+    ----------
+    start, end : (3,) array_like of float
+    vertices : (n, 3) ndarray of float64
+    faces : (m, 3) ndarray of int64
+
+    Returns
+    -------
+    (k,) ndarray of float64
+        In (0, 1), ascending. From a point inside a closed surface, an odd count means ``end`` is outside.
+
+    References
+    ----------
+    .. [1] T. Moller, B. Trumbore, "Fast, minimum storage ray-triangle intersection", Journal of
+       Graphics Tools 2(1), 1997.
+    """
+    return _crossings(start, end, _Triangles(vertices, faces))
+
+
+class _Triangles:
+    """A mesh's triangles and their bounding boxes, for several :func:`segment_crossings`."""
+
+    def __init__(self, vertices, faces):
+        self.tri = np.asarray(vertices, np.float64)[np.asarray(faces, np.int64)]       # (m, 3, 3)
+        self.lo, self.hi = self.tri.min(axis=1), self.tri.max(axis=1)
+
+
+def _crossings(start, end, mesh: _Triangles) -> np.ndarray:
+    a, b = np.asarray(start, np.float64), np.asarray(end, np.float64)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    near = ((mesh.lo[:, 0] <= hi[0]) & (mesh.hi[:, 0] >= lo[0]) & (mesh.lo[:, 1] <= hi[1]) & (mesh.hi[:, 1] >= lo[1])
+            & (mesh.lo[:, 2] <= hi[2]) & (mesh.hi[:, 2] >= lo[2]))
+    tri = mesh.tri[near]
+    if not len(tri):
+        return np.zeros(0)
+    d = b - a
+    v0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    p = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    ok = np.abs(det) > 1e-300
+    inv = np.zeros_like(det)
+    inv[ok] = 1.0 / det[ok]
+    sv = a - v0
+    u = np.einsum("ij,ij->i", sv, p) * inv
+    q = np.cross(sv, e1)
+    w = (q @ d) * inv
+    t = np.einsum("ij,ij->i", e2, q) * inv
+    hit = ok & (u >= 0) & (w >= 0) & (u + w <= 1) & (t > 0) & (t < 1)
+    return np.sort(t[hit])
+
+
+def pull_tips_inside(vertices, faces, skeleton: Skeleton) -> tuple[Skeleton, tuple[str, ...]]:
     """Move each tip joint that is outside the surface back along its bone to the surface.
+
+    A tip whose bone starts inside the surface is outside when the bone crosses the surface an odd number
+    of times (:func:`segment_crossings`); it is then put just inside the last crossing, so that it stays on
+    its bone, as far out as the surface allows.
 
     Parameters
     ----------
@@ -255,11 +316,6 @@ def pull_tips_inside(vertices, faces, skeleton: Skeleton, topology: MeshTopology
     faces : (m, 3) ndarray of int64
         A closed, outward-oriented surface.
     skeleton : Skeleton
-    topology : MeshTopology
-        Of the same mesh.
-    steps : int
-        Bisection steps along the bone (the tip lands within ``2**-steps`` of the bone's length of the
-        surface, on the inside).
 
     Returns
     -------
@@ -268,25 +324,24 @@ def pull_tips_inside(vertices, faces, skeleton: Skeleton, topology: MeshTopology
     moved : tuple of str
         The tips moved (keys of :data:`TIP_JOINTS`), those whose bone starts inside the surface.
     """
-    from meshlab_filters.tracking.confidence import inside_surface
-
     v = np.asarray(vertices, np.float64)
+    mesh = _Triangles(v, faces)
     tips = list(TIP_JOINTS)
-    ends = np.array([skeleton[t] for t in tips])
     starts = np.array([skeleton[TIP_JOINTS[t]] for t in tips])
-    flags = inside_surface(np.concatenate([ends, starts]), v, faces, topology)
-    todo = np.flatnonzero(~flags[:len(tips)] & flags[len(tips):])
-    if not len(todo):
-        return skeleton, ()
-    lo, hi = np.zeros(len(todo)), np.ones(len(todo))        # inside at lo, outside at hi
-    a, b = starts[todo], ends[todo]
-    for _ in range(steps):
-        mid = (lo + hi) / 2
-        ins = inside_surface(a + mid[:, None] * (b - a), v, faces, topology)
-        lo, hi = np.where(ins, mid, lo), np.where(ins, hi, mid)
-    out = skeleton.copy()
-    for k, i in enumerate(todo):
-        out.joints[JOINT_INDEX[tips[i]]] = a[k] + lo[k] * (b[k] - a[k])
-    moved = tuple(tips[i] for i in todo)
-    log.debug("pull_tips_inside: %s moved onto the surface", ", ".join(moved))
-    return out, moved
+    # inside: an odd number of crossings on a ray out of the bounding box (cheaper than the winding number
+    # near the surface; along an axis, the ray's bounding box holds few triangles)
+    far = np.array([2.0 * float(np.linalg.norm(v.max(axis=0) - v.min(axis=0))), 0.0, 0.0])
+    out, moved = skeleton, []
+    for k, tip in enumerate(tips):
+        if len(_crossings(starts[k], starts[k] + far, mesh)) % 2 == 0:
+            continue
+        t = _crossings(starts[k], skeleton[tip], mesh)
+        if len(t) % 2 == 0:
+            continue
+        if out is skeleton:
+            out = skeleton.copy()
+        out.joints[JOINT_INDEX[tip]] = starts[k] + (t[-1] - 1e-3) * (skeleton[tip] - starts[k])
+        moved.append(tip)
+    if moved:
+        log.debug("pull_tips_inside: %s moved onto the surface", ", ".join(moved))
+    return out, tuple(moved)

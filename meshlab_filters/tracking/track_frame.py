@@ -437,7 +437,7 @@ class SequenceTracker:
                 # another pose labels worse: measured on the real-motion clips); the skeleton carries on
                 result.skeleton = skeleton
         if opts.pull_tips_inside:
-            pulled, tips = pull_tips_inside(v, f, result.skeleton, topo)
+            pulled, tips = pull_tips_inside(v, f, result.skeleton)
             if tips:
                 recovery["tips_inside"] = list(tips)
                 result.skeleton = pulled

@@ -13,7 +13,8 @@ from meshlab_filters.errors import InvalidParameterError
 from meshlab_filters.model.body_model import JOINT_INDEX
 from meshlab_filters.model.topology import mesh_topology
 from meshlab_filters.tracking.confidence import inside_surface
-from meshlab_filters.tracking.keep_limbs_inside import TIP_JOINTS, keep_limbs_inside, limb_outside_depth, pull_tips_inside
+from meshlab_filters.tracking.keep_limbs_inside import (TIP_JOINTS, keep_limbs_inside, limb_outside_depth, pull_tips_inside,
+                                                         segment_crossings)
 
 WALK = files("meshlab_filters.synthetic") / "data" / "cmu_07_06_walk.bvh"
 
@@ -86,7 +87,7 @@ def test_tips_beyond_the_surface_are_pulled_onto_it(frame):
         a, b = s[TIP_JOINTS[tip]], s[tip]
         s.joints[JOINT_INDEX[tip]] = b + 0.15 * h * (b - a) / np.linalg.norm(b - a)
     lo, hi = fr.vertices.min(0), fr.vertices.max(0)
-    pulled, moved = pull_tips_inside(fr.vertices, fr.faces, s, topo)
+    pulled, moved = pull_tips_inside(fr.vertices, fr.faces, s)
     assert set(moved) == {"l_hand_tip", "r_toe"}
     tips = np.array([pulled[t] for t in TIP_JOINTS])
     assert inside_surface(tips, fr.vertices, fr.faces, topo).all()
@@ -100,7 +101,7 @@ def test_tips_beyond_the_surface_are_pulled_onto_it(frame):
         assert np.linalg.norm(pulled[tip] - fr.skeleton[tip]) / h < 0.05
     for tip in set(TIP_JOINTS) - set(moved):
         assert np.array_equal(pulled[tip], s[tip])
-    same, none = pull_tips_inside(fr.vertices, fr.faces, fr.skeleton, topo)
+    same, none = pull_tips_inside(fr.vertices, fr.faces, fr.skeleton)
     assert none == () and same is fr.skeleton
 
 
@@ -130,3 +131,15 @@ def test_limbs_turned_with_the_trunk(frame):
     other = _arm_out(turned)
     got = turned_with_trunk(s, other)
     assert np.abs(got.joints - turned.joints).max() < 1e-9 * fr.height
+
+
+def test_segment_crossings_of_a_cube():
+    """A segment from the centre of a closed cube crosses it once, at the face; one through it twice."""
+    v = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    f = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))])
+    t = segment_crossings([0.1, 0.2, 0.3], [3.1, 0.2, 0.3], v, f)
+    np.testing.assert_allclose(t, [0.3], atol=1e-12)
+    t = segment_crossings([-3.0, 0.2, 0.3], [3.0, 0.2, 0.3], v, f)
+    np.testing.assert_allclose(t, [1 / 3, 2 / 3], atol=1e-12)
+    assert len(segment_crossings([0.0, 0.0, 0.0], [0.5, 0.5, 0.5], v, f)) == 0
