@@ -48,6 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--torso-smoothing", type=int_at_least(0), default=d.torso_smoothing,
                         help="method chain: half-window in frames of the local quadratic fit smoothing the torso "
                              "frames of the joint triads (default: %(default)s; 0 = the triads as they are)")
+    parser.add_argument("--head-smoothing", type=int_at_least(0), default=d.head_smoothing,
+                        help="method chain: half-window in frames of the local quadratic fit smoothing the head's "
+                             "rotations measured by ICP (default: %(default)s; 0 = as measured)")
     parser.add_argument("--feature-percentile", type=percent, default=d.feature_percentile,
                         help="percentage of lowest-curvature vertices used as ICP source (default: %(default)s)")
     parser.add_argument("--error", choices=ERRORS, default=d.error,
@@ -94,7 +97,8 @@ def registration_options(args: argparse.Namespace):
         keep_skeleton_joints=args.keep_skeleton_joints, normal_smoothing=args.normal_smoothing,
         objective_normal_smoothing=args.objective_normal_smoothing, refinement_iterations=args.refinement_iterations,
         refinement_percentile=args.refinement_percentile, icp_window=getattr(args, "icp_window", d.icp_window),
-        torso_smoothing=getattr(args, "torso_smoothing", d.torso_smoothing))
+        torso_smoothing=getattr(args, "torso_smoothing", d.torso_smoothing),
+        head_smoothing=getattr(args, "head_smoothing", d.head_smoothing))
 
 
 def run(args) -> int:

@@ -33,8 +33,8 @@ __all__ = ["register_tracked_folder"]
 
 #: What the record says besides the options, per method; ``version`` 6: the record is
 #: ``TemporalRegistrationOptions.record()`` (with ``method``) under these keys; 7 (chain): torso frames smoothed,
-#: the head's own window, the long segments' conditioning threshold.
-_METHOD = {"chain": {"description": "kinematic chain; ICP for limb twists and the head (issue 17)", "version": 7},
+#: the head's own window, the long segments' conditioning threshold; 8 (chain): the head's rotations smoothed.
+_METHOD = {"chain": {"description": "kinematic chain; ICP for limb twists and the head (issue 17)", "version": 8},
            "thesis": {"description": "normal-weighted ICP, multi-temporal (thesis 6.3)", "version": 6}}
 
 

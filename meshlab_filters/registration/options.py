@@ -201,6 +201,21 @@ class TemporalRegistrationOptions(Options):
         0.7-3.1°, mean over parts lower on all eight benchmark sequences;
         with the TRUE joints of the two real clips it costs 0.4-0.5° on the
         torso (their motion is not quadratic over 5 frames at 10 fps). 0: the triads as they are.
+    head_smoothing : int
+        ``method="chain"``: half-window (frames) of the same local quadratic fit
+        (:func:`~meshlab_filters.registration.kinematic_rotations.smooth_rotations`)
+        applied to the rotations the multi-temporal ICP measured for the head
+        (and ``icp_rotation_parts``). Default 2. The head's error is per-frame
+        noise of the ICP on each frame's visual hull (a link ``n -> n+k`` is
+        1.1-1.8° off for every ``k`` from 1 to 8, the residuals of successive
+        frames uncorrelated), which no window of eq. 6.4 averages away: the
+        frame's own observation is in every link to it. Measured (8,000
+        vertices, tracked input, ``docs/benchmarks/kinematic_rotations.md``,
+        third round): the head's error per step 1.0-1.7° → 0.5-0.8° on the
+        six synthetic motions, 0.99° → 0.68° (CMU walk), 1.36° → 1.09° (CMU
+        turn); the truth of the real clips is not quadratic over 5 frames at
+        10 fps (smoothing the TRUE head costs 0.5-0.7° per step there), so the
+        gain on real motion is smaller. 0: the ICP's rotations as they are.
     icp_window : int or None
         ``method="chain"``: ``t`` of eq. 6.4 for the parts whose whole rotation
         is measured by the multi-temporal ICP (the head, ``icp_rotation_parts``);
@@ -261,6 +276,7 @@ coarse_relative_error_change=None))
     icp_rotation_parts: tuple = ()
     icp_window: int | None = 8
     torso_smoothing: int = 2
+    head_smoothing: int = 2
 
     @classmethod
     def from_keywords(cls, options=None, /, **overrides):
@@ -305,6 +321,7 @@ coarse_relative_error_change=None))
         set_("icp_rotation_parts", check_names(self, "icp_rotation_parts", self.icp_rotation_parts,
                                                tuple(q for q in PART_NAMES if q not in ("body", "chest"))))
         set_("torso_smoothing", check_int(self, "torso_smoothing", self.torso_smoothing, 0))
+        set_("head_smoothing", check_int(self, "head_smoothing", self.head_smoothing, 0))
         if self.icp_window is not None:
             set_("icp_window", check_int(self, "icp_window", self.icp_window, 1))
         set_("torso_twist_parts", check_names(self, "torso_twist_parts", self.torso_twist_parts, ("body", "chest")))

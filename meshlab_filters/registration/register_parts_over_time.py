@@ -69,7 +69,7 @@ from meshlab_filters.model.geometry import best_rigid_transform, rotation_angle_
 from meshlab_filters.registration.icp import register_icp, register_twist
 from meshlab_filters.model.skeleton import Skeleton
 from meshlab_filters.model.validation import validate_per_vertex, validate_vertices
-from meshlab_filters.registration.kinematic_rotations import TORSO_TRIADS, kinematic_rotations
+from meshlab_filters.registration.kinematic_rotations import TORSO_TRIADS, kinematic_rotations, smooth_rotations
 from meshlab_filters.registration.options import LIMB_PARTS, TemporalRegistrationOptions
 from meshlab_filters.registration.twist_fusion import fuse_twists, signed_twist_angle, twist_conditioning
 
@@ -758,6 +758,12 @@ def _register_chain(V, N, L, F, FR, skeletons, opts, parts, progress) -> Tempora
                     elif k:
                         from_chain[k].add(part)
                         twist_conf[k, i] = 0.0
+                if opts.head_smoothing:
+                    # each frame's ICP rotation carries that frame's own observation noise (in every link to it,
+                    # so eq. 6.4 cannot average it away): a local quadratic fit over the frames around it; the
+                    # markers then follow the smoothed rotation (as for the chain's parts) below
+                    R[:, i] = smooth_rotations(R[:, i], opts.head_smoothing)
+                    del icp_markers[part]
             elif part not in twist_parts:
                 R[:, i] = Rc
                 from_chain_frames = range(1, n_frames)

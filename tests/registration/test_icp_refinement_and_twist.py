@@ -191,7 +191,7 @@ def test_folder_records_the_new_options(tmp_path, sequence):
     register_tracked_folder(out, refinement_iterations=1, refinement_percentile=80.0, objective_normal_smoothing=5)
     from meshlab_filters.model.skeleton import read_skeleton
     rec = read_skeleton(next((out / "skeletons").glob("*.json"))).extra[REGISTRATION_KEY]
-    assert rec["version"] == 7 and rec["method"] == "chain" and rec["criteria"]["max_iterations"] == 50
+    assert rec["version"] == 8 and rec["method"] == "chain" and rec["criteria"]["max_iterations"] == 50
     assert (rec["refinement_iterations"], rec["refinement_percentile"], rec["objective_normal_smoothing"]) == (1, 80.0, 5)
     # other options: recomputed
     again = register_tracked_folder(out, refinement_iterations=0)
