@@ -108,7 +108,8 @@ def test_window_1_is_the_chain_of_consecutive_registrations(sequence):
 
 def test_window_2_uses_longer_links_and_stays_accurate(sequence):
     V, F, L, S, R = sequence
-    reg = register_parts_over_time(V, None, L, S, faces=F, window=2, icp_window=None)  # None: the head's t = window
+    reg = register_parts_over_time(V, None, L, S, faces=F, window=2, icp_window=None,
+                                   head_smoothing=0)  # None: the head's t = window; 0: the markers of eq. 6.4 as solved
     assert ("head", 0, 2) in reg.pair_results and ("head", 0, 3) not in reg.pair_results
     actual, rel = errors_against(reg, R)
     assert rel.mean() < 1.0 and actual[-1] < 5.0
