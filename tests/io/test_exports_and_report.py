@@ -177,3 +177,19 @@ def test_report_page_loads_in_a_real_headless_browser_and_shows_every_figure(gt_
     # every figure and segmentation picture written beside the page is shown in it
     assert len(images) == len(list(out.glob("*.png"))) >= 7
     assert all(i["ok"] and i["w"] > 100 for i in images), images
+
+
+def test_recovery_records_become_sentences():
+    """Each kind of correction the tracker records per frame is said in words, with the frames listed."""
+    from meshlab_filters.io.write_report import recovery_sentence, tracking_events_sentences
+
+    rec = {"limbs": ["r_arm"], "inside": {"l_arm": 0.052, "r_leg": 0.031}, "tips_inside": ["l_toe"]}
+    text = recovery_sentence(rec)
+    assert "r_arm found again from the surface" in text
+    assert "l_arm, r_leg placed back inside the body (out by 5 %, 3 % of the height)" in text
+    assert "l_toe pulled back onto the surface" in text
+    assert recovery_sentence({}) == ""
+    frames = {f"frame_{k:04d}": {"status": "done", "recovery": rec if k in (3, 4, 7) else {}} for k in range(1, 9)}
+    report = {"stages": {"track": {"frames": frames}}}
+    said = " ".join(tracking_events_sentences(report))
+    assert "limbs that left the body placed back inside in 3 frames of 8: frame_0003–frame_0004, frame_0007" in said, said
