@@ -414,7 +414,7 @@ def calibrated_band_distances(vertices, skeleton: Skeleton, topology: MeshTopolo
 
 def recover_limbs(vertices, skeleton: Skeleton, topology: MeshTopology, *, lengths: dict | None = None,
                   band_distances: dict | None = None, min_distance: float = 0.04,
-                  max_samples: int = 3000) -> tuple[Skeleton, tuple[str, ...]]:
+                  max_samples: int = 3000, hypotheses: dict | None = None) -> tuple[Skeleton, tuple[str, ...]]:
     """Replace each free limb of ``skeleton`` that its extremity places elsewhere by the found one.
 
     Parameters
@@ -434,6 +434,8 @@ def recover_limbs(vertices, skeleton: Skeleton, topology: MeshTopology, *, lengt
         15 % of the height of either): a tip taken from another limb leaves this limb's own surface
         far from every bone.
     max_samples : int
+    hypotheses : dict, optional
+        :func:`limb_hypotheses` of ``skeleton`` on this frame, when the caller has them already.
 
     Returns
     -------
@@ -444,7 +446,8 @@ def recover_limbs(vertices, skeleton: Skeleton, topology: MeshTopology, *, lengt
     """
     v = np.asarray(vertices, np.float64)
     h = skeleton.height()
-    hyp = limb_hypotheses(v, skeleton, topology, lengths=lengths, band_distances=band_distances)
+    hyp = hypotheses if hypotheses is not None else limb_hypotheses(v, skeleton, topology, lengths=lengths,
+                                                                      band_distances=band_distances)
     out = skeleton
     done = []
     sample = v[np.linspace(0, len(v) - 1, min(len(v), max_samples)).astype(np.int64)]

@@ -308,6 +308,7 @@ class SequenceTracker:
         self.recovery: list[dict] = []
         self._motion_start = 0
         self._last_centroid = None
+        self._hypotheses = None
 
     #: A limb found this many body heights from its prediction breaks the motion history: the frames
     #: before were tracked with a wrong limb, the predictor starts again from this frame (its first
@@ -369,8 +370,14 @@ class SequenceTracker:
             if swapped:
                 out["swapped"] = list(swapped)
         if opts.recover_limbs:
+            from meshlab_filters.tracking.find_limbs_from_extremities import limb_hypotheses
+
+            # kept for the frame: the inside-the-body step takes its limbs as candidates
+            self._hypotheses = limb_hypotheses(v, start, topo, lengths=self.reference.lengths,
+                                               band_distances=self.band_distances)
             found, limbs = recover_limbs(v, start, topo, lengths=self.reference.lengths,
-                                         band_distances=self.band_distances, min_distance=opts.recover_distance)
+                                         band_distances=self.band_distances, min_distance=opts.recover_distance,
+                                         hypotheses=self._hypotheses)
             if limbs:
                 out["limbs"] = list(limbs)
                 jump = float(np.linalg.norm(found.joints - start.joints, axis=1).max()) / start.height()
@@ -418,7 +425,10 @@ class SequenceTracker:
             def found():
                 from meshlab_filters.tracking.find_limbs_from_extremities import limb_hypotheses
 
-                hyp = limb_hypotheses(v, start, topo, lengths=self.reference.lengths, band_distances=self.band_distances)
+                # the limbs found from the extremities before the recursion (the start's roots are theirs)
+                hyp = self._hypotheses
+                if hyp is None:
+                    hyp = limb_hypotheses(v, start, topo, lengths=self.reference.lengths, band_distances=self.band_distances)
                 if not hyp:
                     return []
                 sk = start.copy()
@@ -507,6 +517,7 @@ class SequenceTracker:
             # frame 2 starts from frame 1's pose: no motion prediction to trust yet
             opts = opts.replace(fused_iterations=opts.max_iterations, fused_max_correction=math.inf)
         recovery: dict = {}
+        self._hypotheses = None
         if self.history and (opts.recover_limbs or opts.reanchor_trunk or opts.correct_sides):
             start, recovery = self._recover(v, start, topo, opts)
         self.recovery.append(recovery)
