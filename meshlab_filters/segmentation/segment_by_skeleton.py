@@ -512,6 +512,22 @@ class SegmentationResult:
                 f"head area ratio {self.area_ratios['head']:.3f}{miss}>")
 
 
+def _checked_inputs(vertices, faces, skeleton, topology, vertex_normals):
+    """The validated vertices, the topology (made when not given) and the vertex normals of a segmentation."""
+    if not isinstance(skeleton, Skeleton):
+        raise TypeError(f"expected a Skeleton, got {type(skeleton).__name__}")
+    if topology is None:
+        v, f = validate_mesh(vertices, faces)
+        topology = mesh_topology(v, f)
+    else:
+        v = np.asarray(vertices, np.float64)
+        if len(v) != topology.n_vertices:
+            raise InvalidMeshError(f"topology is for {topology.n_vertices} vertices, got {len(v)} vertices")
+    normals = topology.vertex_normals if vertex_normals is None else \
+        np.asarray(validate_per_vertex(vertex_normals, len(v), what="vertex normals", columns=3), np.float64)
+    return v, topology, normals
+
+
 def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=None, topology: MeshTopology | None = None,
                         vertex_colors=None, color_model: ColorModel | None = None, fused_regions=None,
                         options: SegmentationOptions | None = None, **overrides) -> SegmentationResult:
@@ -551,18 +567,8 @@ def segment_by_skeleton(vertices, faces, skeleton: Skeleton, *, vertex_normals=N
     .. [1] Lee 2008, section 4.2 and Figs. 4.3-4.8.
     """
     opts = SegmentationOptions.from_keywords(options, **overrides)
-    if not isinstance(skeleton, Skeleton):
-        raise TypeError(f"expected a Skeleton, got {type(skeleton).__name__}")
-    if topology is None:
-        v, f = validate_mesh(vertices, faces)
-        topology = mesh_topology(v, f)
-    else:
-        v = np.asarray(vertices, np.float64)
-        if len(v) != topology.n_vertices:
-            raise InvalidMeshError(f"topology is for {topology.n_vertices} vertices, got {len(v)} vertices")
+    v, topology, normals = _checked_inputs(vertices, faces, skeleton, topology, vertex_normals)
     n = len(v)
-    normals = topology.vertex_normals if vertex_normals is None else \
-        np.asarray(validate_per_vertex(vertex_normals, n, what="vertex normals", columns=3), np.float64)
     uses_color = color_model is not None and vertex_colors is not None and color_model.n_frames > 0
     memo_key = None
     if not uses_color:
@@ -673,17 +679,7 @@ def segment_fused_regions(vertices, faces, skeleton: Skeleton, *, vertex_normals
         arguments.
     """
     opts = SegmentationOptions.from_keywords(options, **overrides)
-    if not isinstance(skeleton, Skeleton):
-        raise TypeError(f"expected a Skeleton, got {type(skeleton).__name__}")
-    if topology is None:
-        v, f = validate_mesh(vertices, faces)
-        topology = mesh_topology(v, f)
-    else:
-        v = np.asarray(vertices, np.float64)
-        if len(v) != topology.n_vertices:
-            raise InvalidMeshError(f"topology is for {topology.n_vertices} vertices, got {len(v)} vertices")
-    normals = topology.vertex_normals if vertex_normals is None else \
-        np.asarray(validate_per_vertex(vertex_normals, len(v), what="vertex normals", columns=3), np.float64)
+    v, topology, normals = _checked_inputs(vertices, faces, skeleton, topology, vertex_normals)
     if not opts.hierarchy:
         return ()
     hit = _memo_get(topology, v, normals, (skeleton.joints, opts, tuple(tuple(g) for g in fused_regions or ())))

@@ -5,6 +5,10 @@
   function is ``track_frame.track_frame`` (the name here is the module);
 - :mod:`~.confidence`: :func:`part_confidence`, per part a trust in [0, 1] from
   signals that need no ground truth;
+- :mod:`~.find_limbs_from_extremities`, :mod:`~.reanchor_trunk`,
+  :mod:`~.keep_limbs_inside`: the start of a frame checked against its surface
+  (limbs found again from their extremities, the trunk put back on the body,
+  the sides checked) and the tracked skeleton kept inside the body;
 - :mod:`~.choose_initial_frame`: the best-defined frame of a sequence to
   initialise on (the function is ``choose_initial_frame.choose_initial_frame``);
 - :mod:`~.options`: :class:`TrackingOptions` (it holds the segmentation and
