@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
+
+from bench_track_reads import _python  # one fresh interpreter per run, with a tree on its path
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -129,13 +129,6 @@ with tempfile.TemporaryDirectory() as t:
 '''
 
 
-def _python(code: str, tree: Path, *args) -> str:
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env["PYTHONPATH"] = str(tree)
-    return subprocess.run([sys.executable, "-c", code, *args], cwd=tempfile.gettempdir(), env=env,
-                          capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="a synthetic sequence (frames/, gt/skeletons/)")
@@ -172,7 +165,6 @@ def main(argv=None) -> int:
         rows.append((label, [med(t, label, 1) for t in ("ref", "now")], [med(t, label, 0) for t in ("ref", "now")]))
     total = [statistics.median(r["seconds"] for r in runs[t]) for t in ("ref", "now")]
     rows.append(("whole run (start-up included)", total, None))
-    sep = " | " if args.markdown else "  "
     head = ["stage", f"{args.ref} s", "calls", "now s", "calls", "now/ref"]
     if args.markdown:
         print("| " + " | ".join(head) + " |")
