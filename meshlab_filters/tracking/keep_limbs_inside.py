@@ -28,10 +28,11 @@ import logging
 
 import numpy as np
 
-from meshlab_filters.errors import InvalidParameterError
+from meshlab_filters.errors import InvalidParameterError, InvalidSkeletonError
 from meshlab_filters.model.body_model import JOINT_INDEX
 from meshlab_filters.model.skeleton import Skeleton
 from meshlab_filters.model.topology import MeshTopology
+from meshlab_filters.model.validation import validate_mesh
 from meshlab_filters.tracking.find_limbs_from_extremities import LIMB_CHAINS, explained_distance
 
 log = logging.getLogger(__name__)
@@ -73,6 +74,16 @@ def _outside_depth(points, vertices, faces, topology: MeshTopology, *, min_depth
     return depth
 
 
+def _checked(vertices, faces, skeleton, limbs=()) -> tuple[np.ndarray, np.ndarray]:
+    """The validated mesh arrays; a skeleton that is not one and unknown limbs are refused."""
+    if not isinstance(skeleton, Skeleton):
+        raise InvalidSkeletonError(f"expected a Skeleton, got {type(skeleton).__name__}")
+    unknown = [x for x in limbs if x not in LIMB_CHAINS]
+    if unknown:
+        raise InvalidParameterError(f"limbs: expected names among {', '.join(LIMB_CHAINS)}, got {unknown}")
+    return validate_mesh(vertices, faces)
+
+
 def _check_tolerance(name: str, value: float) -> float:
     if not (np.isfinite(value) and value >= 0):
         raise InvalidParameterError(f"{name} must be a finite fraction of the body height >= 0, got {value!r}")
@@ -103,7 +114,7 @@ def limb_outside_depth(vertices, faces, skeleton: Skeleton, topology: MeshTopolo
         at 1/4, 1/2, 3/4 of each bone) to the nearest vertex, over the points outside the surface; 0 when
         the limb is inside.
     """
-    v = np.asarray(vertices, np.float64)
+    v, faces = _checked(vertices, faces, skeleton, limbs)
     chunks = [_chain_samples(np.array([skeleton[j] for j in LIMB_CHAINS[name]])) for name in limbs]
     h = skeleton.height()
     depth = _outside_depth(np.concatenate(chunks), v, faces, topology, min_depth=min_depth * h) / h
@@ -153,7 +164,7 @@ def keep_limbs_inside(vertices, faces, skeleton: Skeleton, candidates, topology:
     inside, the least outside one is kept if it is out by less than the tracked one.
     """
     tolerance = _check_tolerance("tolerance", tolerance)
-    v = np.asarray(vertices, np.float64)
+    v, faces = _checked(vertices, faces, skeleton, limbs)
     depth = limb_outside_depth(v, faces, skeleton, topology, limbs=limbs, min_depth=tolerance)
     out_limbs = [name for name in limbs if depth[name] > tolerance]
     if not out_limbs:
@@ -324,7 +335,7 @@ def pull_tips_inside(vertices, faces, skeleton: Skeleton) -> tuple[Skeleton, tup
     moved : tuple of str
         The tips moved (keys of :data:`TIP_JOINTS`), those whose bone starts inside the surface.
     """
-    v = np.asarray(vertices, np.float64)
+    v, faces = _checked(vertices, faces, skeleton)
     mesh = _Triangles(v, faces)
     tips = list(TIP_JOINTS)
     starts = np.array([skeleton[TIP_JOINTS[t]] for t in tips])

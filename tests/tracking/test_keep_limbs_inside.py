@@ -105,10 +105,18 @@ def test_tips_beyond_the_surface_are_pulled_onto_it(frame):
     assert none == () and same is fr.skeleton
 
 
-def test_bad_tolerance(frame):
+def test_bad_input(frame):
+    from meshlab_filters.errors import InvalidMeshError, InvalidSkeletonError
+
     fr, topo = frame
     with pytest.raises(InvalidParameterError, match="tolerance"):
         keep_limbs_inside(fr.vertices, fr.faces, fr.skeleton, [], topo, tolerance=-0.1)
+    with pytest.raises(InvalidParameterError, match="limbs"):
+        limb_outside_depth(fr.vertices, fr.faces, fr.skeleton, topo, limbs=("l_wing",))
+    with pytest.raises(InvalidMeshError):
+        pull_tips_inside(fr.vertices, fr.faces[:, :2], fr.skeleton)
+    with pytest.raises(InvalidSkeletonError, match="Skeleton"):
+        keep_limbs_inside(fr.vertices, fr.faces, fr.skeleton.joints, [], topo)
 
 
 def test_limbs_turned_with_the_trunk(frame):
