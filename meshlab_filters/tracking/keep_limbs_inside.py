@@ -250,12 +250,10 @@ def turned_with_trunk(previous: Skeleton, current: Skeleton) -> Skeleton:
 
 
 def _near_points(points, chain_points, radius: float) -> np.ndarray:
-    from meshlab_filters.model.geometry import point_segment_distance
+    """Points within ``radius`` of the bones joining ``chain_points`` (as ``_near_chain`` for a skeleton's chain)."""
+    from meshlab_filters.model.geometry import point_segment_distances
 
-    near = np.zeros(len(points), bool)
-    for a, b in zip(chain_points[:-1], chain_points[1:]):
-        near |= point_segment_distance(points, a, b) <= radius
-    return near
+    return (point_segment_distances(points, chain_points[:-1], chain_points[1:]) <= radius).any(axis=1)
 
 
 def segment_crossings(start, end, vertices, faces) -> np.ndarray:
