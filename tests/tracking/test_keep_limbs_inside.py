@@ -11,6 +11,7 @@ import pytest
 
 from meshlab_filters.errors import InvalidParameterError
 from meshlab_filters.model.body_model import JOINT_INDEX
+from meshlab_filters.model.geometry import _skew
 from meshlab_filters.model.topology import mesh_topology
 from meshlab_filters.tracking.confidence import inside_surface
 from meshlab_filters.tracking.keep_limbs_inside import (TIP_JOINTS, keep_limbs_inside, limb_outside_depth, pull_tips_inside,
@@ -33,9 +34,8 @@ def _arm_out(s):
     down = s["l_elbow"] - s["l_shoulder"]
     side = s["l_shoulder"] - s["r_shoulder"]
     axis = np.cross(down, side)
-    axis /= np.linalg.norm(axis)
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    R = np.eye(3) + K + K @ K
+    K = _skew(axis / np.linalg.norm(axis))
+    R = np.eye(3) + K + K @ K                 # 90 degrees
     for j in ("l_elbow", "l_wrist", "l_hand_tip"):
         out.joints[JOINT_INDEX[j]] = s["l_shoulder"] + R @ (s[j] - s["l_shoulder"])
     # whichever way it turned, it must be out of the body
@@ -129,8 +129,7 @@ def test_limbs_turned_with_the_trunk(frame):
     s = fr.skeleton
     a = np.radians(50.0)
     up = s["neck"] - s["pelvis"]
-    up /= np.linalg.norm(up)
-    K = np.array([[0, -up[2], up[1]], [up[2], 0, -up[0]], [-up[1], up[0], 0]])
+    K = _skew(up / np.linalg.norm(up))
     R = np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
     turned = s.copy()
     turned.joints = s["pelvis"] + (s.joints - s["pelvis"]) @ R.T + 0.1 * fr.height
